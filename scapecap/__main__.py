@@ -1,0 +1,3 @@
+from scapecap.cli import main
+
+main()
