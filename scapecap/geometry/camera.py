@@ -179,13 +179,27 @@ class Camera:
     def undistort_points(self, pixels: np.ndarray) -> np.ndarray:
         """Distorted pixels to ideal (undistorted) pixels of the same K.
 
-        pixels : (N, 2) float pixels -> (N, 2) float64 pixels (iterative inversion, ~1e-9 px).
+        pixels : (N, 2) float pixels -> (N, 2) float64 pixels (Gauss-Newton inversion of the
+        distortion, converged to ~1e-9 px within the image).
         """
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         if not self.has_distortion or px.size == 0:
             return px.copy()
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-        norm = cv2.undistortPointsIter(px[:, None, :], self.K, self.dist, None, None, crit)[:, 0, :]
+        Kinv = np.linalg.inv(self.K)
+        target = np.c_[px, np.ones(len(px))] @ Kinv.T  # distorted normalized coordinates
+        target = target[:, :2]
+        norm = target.copy()
+        eps = 1e-7
+        for _ in range(20):  # Gauss-Newton on distort(norm) = target, 2x2 Jacobian per point
+            f = self.distort_normalized(norm) - target
+            if np.nanmax(np.abs(f)) < 1e-15:
+                break
+            jx = (self.distort_normalized(norm + [eps, 0]) - self.distort_normalized(norm - [eps, 0])) / (2 * eps)
+            jy = (self.distort_normalized(norm + [0, eps]) - self.distort_normalized(norm - [0, eps])) / (2 * eps)
+            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+            dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
+            dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
+            norm = norm - np.stack([dx, dy], axis=1)
         K = self.K
         return np.stack([K[0, 0] * norm[:, 0] + K[0, 1] * norm[:, 1] + K[0, 2], K[1, 1] * norm[:, 1] + K[1, 2]], axis=-1)
 

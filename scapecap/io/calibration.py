@@ -1,0 +1,344 @@
+"""Calibration files: scapecap ``calibration.yaml``, Anipose/FreeMoCap/Pose2Sim ``calibration.toml``,
+EasyMocap ``intri.yml`` + ``extri.yml``.
+
+All readers return cameras in the file's listed order (never sorted by name) and raise
+:class:`~scapecap.errors.InputError` naming the file and the field for malformed input.
+Units inside the package are meters; a TOML file in millimetres is detected (camera centres
+further than ``MM_DETECT_M`` from the origin) or named with ``units=``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from scapecap.errors import InputError
+from scapecap.geometry.camera import Camera
+from scapecap.io.files import atomic_write_bytes, atomic_write_text, read_text, read_yaml, write_yaml
+
+FORMAT_VERSION = 1
+#: A camera centre further than this from the world origin, in file units, means millimetres.
+MM_DETECT_M = 100.0
+CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.toml", "intri.yml")
+
+
+def _camera(path, where, **fields) -> Camera:
+    try:
+        return Camera(**fields)
+    except (ValueError, TypeError) as e:
+        raise InputError(f"{path}: {where}: {e}") from None
+
+
+def _field(path, where, entry, key):
+    if not isinstance(entry, dict) or key not in entry:
+        raise InputError(f"{path}: {where}: missing key '{key}'")
+    return entry[key]
+
+
+def _check_names(path, cameras):
+    seen = set()
+    for cam in cameras:
+        if cam.name in seen:
+            raise InputError(f"{path}: duplicate camera name '{cam.name}'")
+        seen.add(cam.name)
+    if not cameras:
+        raise InputError(f"{path}: no cameras")
+
+
+# ---------------------------------------------------------------------------- scapecap yaml
+def read_calibration_yaml(path) -> tuple[list[Camera], dict]:
+    """Read a scapecap ``calibration.yaml``. Returns (cameras, metadata)."""
+    path = Path(path)
+    doc = read_yaml(path)
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a mapping with 'cameras'")
+    version = doc.get("format_version")
+    if version != FORMAT_VERSION:
+        raise InputError(f"{path}: format_version: expected {FORMAT_VERSION}; got {version!r}")
+    units = doc.get("units", "m")
+    if units not in ("m", "mm"):
+        raise InputError(f"{path}: units: expected 'm' or 'mm'; got {units!r}")
+    scale = 0.001 if units == "mm" else 1.0
+    entries = doc.get("cameras")
+    if not isinstance(entries, list):
+        raise InputError(f"{path}: cameras: expected a list of cameras")
+    cameras = []
+    for i, e in enumerate(entries):
+        where = f"cameras[{i}]"
+        name = _field(path, where, e, "name")
+        where = f"camera '{name}'"
+        fields = {k: _field(path, where, e, k) for k in ("image_size", "K", "R", "t")}
+        try:
+            t = np.asarray(fields["t"], dtype=np.float64) * scale
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: {where}: t: not a list of numbers") from None
+        cameras.append(
+            _camera(path, where, name=str(name), size_wh=fields["image_size"], K=_num(path, where, "K", fields["K"]),
+                    dist=_num(path, where, "dist", e.get("dist", [0, 0, 0, 0, 0])), R=_num(path, where, "R", fields["R"]), t=t)
+        )
+    _check_names(path, cameras)
+    return cameras, dict(doc.get("metadata") or {})
+
+
+def _num(path, where, key, value):
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: {where}: {key}: not a matrix of numbers") from None
+
+
+def calibration_document(cameras, metadata=None) -> dict:
+    """The scapecap calibration as a plain dict (DESIGN.md format)."""
+    doc = {
+        "format_version": FORMAT_VERSION,
+        "units": "m",
+        "world": {"up": "+z", "floor": "z = 0"},
+        "cameras": [
+            {
+                "name": c.name,
+                "image_size": list(c.size_wh),
+                "K": c.K.tolist(),
+                "dist": c.dist.tolist(),
+                "R": c.R.tolist(),
+                "t": c.t.tolist(),
+            }
+            for c in cameras
+        ],
+    }
+    if metadata:
+        doc["metadata"] = metadata
+    return doc
+
+
+def write_calibration_yaml(path, cameras, metadata=None) -> Path:
+    return write_yaml(path, calibration_document(cameras, metadata))
+
+
+# ---------------------------------------------------------------------------- anipose toml
+def read_calibration_toml(path, units: str | None = None) -> tuple[list[Camera], dict]:
+    """Read an Anipose/FreeMoCap/Pose2Sim ``calibration.toml`` (``[cam_N]`` sections).
+
+    ``units``: 'm' or 'mm'; None detects millimetres from the camera centres.
+    """
+    path = Path(path)
+    try:
+        doc = tomllib.loads(read_text(path))
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: not valid TOML ({e})") from None
+    sections = [(k, v) for k, v in doc.items() if isinstance(v, dict) and k != "metadata"]
+    raw = []
+    for key, e in sections:
+        name = str(e.get("name", key))
+        where = f"[{key}]"
+        size = _field(path, where, e, "size")
+        K = _num(path, where, "matrix", _field(path, where, e, "matrix"))
+        dist = _num(path, where, "distortions", e.get("distortions", [0, 0, 0, 0, 0]))
+        rvec = _num(path, where, "rotation", _field(path, where, e, "rotation")).ravel()
+        tvec = _num(path, where, "translation", _field(path, where, e, "translation")).ravel()
+        if rvec.shape != (3,) or not np.all(np.isfinite(rvec)):
+            raise InputError(f"{path}: {where}: rotation must be 3 finite numbers (Rodrigues); got shape {rvec.shape}")
+        R = cv2.Rodrigues(rvec)[0]
+        raw.append((where, name, size, K, dist, R, tvec))
+    if units is None:
+        centres = [np.linalg.norm(-R.T @ t) for (_, _, _, _, _, R, t) in raw if t.shape == (3,)]
+        units = "mm" if centres and np.median(centres) > MM_DETECT_M else "m"
+    scale = 0.001 if units == "mm" else 1.0
+    cameras = [
+        _camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
+        for (where, name, size, K, dist, R, t) in raw
+    ]
+    _check_names(path, cameras)
+    return cameras, dict(doc.get("metadata") or {})
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def toml_text(cameras) -> str:
+    """The Anipose ``calibration.toml`` text of ``cameras`` (meters; Rodrigues rotations).
+
+    A minimal serializer for this flat schema (tables of scalars and nested lists); Python's
+    ``repr`` of a float round-trips exactly.
+    """
+    lines = []
+    for i, c in enumerate(cameras):
+        rvec = cv2.Rodrigues(c.R)[0].ravel()
+        table = {
+            "name": c.name,
+            "size": [int(v) for v in c.size_wh],
+            "matrix": c.K.tolist(),
+            "distortions": c.dist.tolist(),
+            "rotation": rvec.tolist(),
+            "translation": c.t.tolist(),
+        }
+        lines.append(f"[cam_{i}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+        lines.append("")
+    lines += ["[metadata]", 'adjusted = false', "error = 0.0", ""]
+    return "\n".join(lines)
+
+
+def write_calibration_toml(path, cameras) -> Path:
+    return atomic_write_text(path, toml_text(cameras))
+
+
+# ---------------------------------------------------------------------------- easymocap
+def _fs_open(path):
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    if not fs.isOpened():
+        raise InputError(f"{path}: not an OpenCV FileStorage file")
+    return fs
+
+
+def _fs_names(path, fs):
+    node = fs.getNode("names")
+    if node.empty():
+        raise InputError(f"{path}: missing key 'names'")
+    return [node.at(i).string() for i in range(node.size())]
+
+
+def _fs_mat(path, fs, key, shape=None):
+    node = fs.getNode(key)
+    if node.empty():
+        raise InputError(f"{path}: missing key '{key}'")
+    m = node.mat()
+    if m is None:
+        raise InputError(f"{path}: {key}: not a matrix")
+    m = np.asarray(m, dtype=np.float64)
+    if shape is not None and m.size != int(np.prod(shape)):
+        raise InputError(f"{path}: {key}: expected {shape}; got {m.shape}")
+    return m.reshape(shape) if shape is not None else m
+
+
+def read_calibration_easymocap(intri_path, extri_path=None, size_lookup=None) -> tuple[list[Camera], dict]:
+    """Read EasyMocap ``intri.yml`` + ``extri.yml`` (OpenCV FileStorage).
+
+    EasyMocap files do not store image sizes: ``size_lookup(name) -> (w, h)`` provides them
+    (a take reads them from its frames); otherwise ``H_<name>``/``W_<name>`` keys are used when present.
+    """
+    intri_path = Path(intri_path)
+    extri_path = Path(extri_path) if extri_path is not None else intri_path.with_name("extri.yml")
+    fi, fe = _fs_open(intri_path), _fs_open(extri_path)
+    names = _fs_names(intri_path, fi)
+    cameras = []
+    for name in names:
+        K = _fs_mat(intri_path, fi, f"K_{name}", (3, 3))
+        dist = _fs_mat(intri_path, fi, f"dist_{name}").ravel()
+        rot = fe.getNode(f"Rot_{name}")
+        if not rot.empty():
+            R = _fs_mat(extri_path, fe, f"Rot_{name}", (3, 3))
+        else:
+            R = cv2.Rodrigues(_fs_mat(extri_path, fe, f"R_{name}", (3, 1)))[0]
+        t = _fs_mat(extri_path, fe, f"T_{name}", (3, 1)).ravel()
+        hn, wn = fi.getNode(f"H_{name}"), fi.getNode(f"W_{name}")
+        if not hn.empty() and not wn.empty():
+            size = (int(wn.real()), int(hn.real()))
+        elif size_lookup is not None:
+            size = size_lookup(name)
+        else:
+            raise InputError(f"{intri_path}: camera '{name}': image size unknown (EasyMocap files need the take's frames)")
+        cameras.append(_camera(intri_path, f"camera '{name}'", name=name, size_wh=size, K=K, dist=dist, R=R, t=t))
+    _check_names(intri_path, cameras)
+    return cameras, {}
+
+
+def _fs_write(path, write):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name("." + path.name + ".tmp.yml")
+    fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
+    try:
+        write(fs)
+    finally:
+        fs.release()
+    data = tmp.read_bytes()
+    tmp.unlink()
+    atomic_write_bytes(path, data)
+
+
+def write_calibration_easymocap(intri_path, extri_path, cameras) -> None:
+    """Write EasyMocap ``intri.yml`` and ``extri.yml`` (image sizes as ``H_``/``W_`` keys too)."""
+
+    def intri(fs):
+        fs.write("names", [c.name for c in cameras])
+        for c in cameras:
+            fs.write(f"K_{c.name}", c.K)
+            fs.write(f"dist_{c.name}", c.dist.reshape(1, -1))
+            fs.write(f"H_{c.name}", int(c.height))
+            fs.write(f"W_{c.name}", int(c.width))
+
+    def extri(fs):
+        fs.write("names", [c.name for c in cameras])
+        for c in cameras:
+            fs.write(f"R_{c.name}", cv2.Rodrigues(c.R)[0])
+            fs.write(f"Rot_{c.name}", c.R)
+            fs.write(f"T_{c.name}", c.t.reshape(3, 1))
+
+    _fs_write(intri_path, intri)
+    _fs_write(extri_path, extri)
+
+
+# ---------------------------------------------------------------------------- dispatch
+def read_calibration(path, size_lookup=None, units: str | None = None) -> list[Camera]:
+    """Read any supported calibration file (by name/suffix). Returns the cameras in file order."""
+    return read_calibration_with_metadata(path, size_lookup, units)[0]
+
+
+def read_calibration_with_metadata(path, size_lookup=None, units: str | None = None) -> tuple[list[Camera], dict]:
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: calibration file not found")
+    suffix = path.suffix.lower()
+    if suffix == ".toml":
+        return read_calibration_toml(path, units)
+    if path.name in ("intri.yml", "extri.yml"):
+        return read_calibration_easymocap(path.with_name("intri.yml"), path.with_name("extri.yml"), size_lookup)
+    if suffix in (".yaml", ".yml"):
+        return read_calibration_yaml(path)
+    raise InputError(f"{path}: unknown calibration format (expected .yaml, .toml or EasyMocap intri.yml)")
+
+
+def write_calibration(path, cameras, metadata=None) -> Path:
+    """Write by the target's name: ``.toml`` Anipose, ``intri.yml`` EasyMocap (plus extri.yml), else scapecap YAML."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; give a file name for the calibration")
+    if path.suffix.lower() == ".toml":
+        return write_calibration_toml(path, cameras)
+    if path.name == "intri.yml":
+        write_calibration_easymocap(path, path.with_name("extri.yml"), cameras)
+        return path
+    return write_calibration_yaml(path, cameras, metadata)
+
+
+def find_calibration(take_dir) -> Path:
+    """The calibration that serves a take: in the take folder, else the nearest parent folder."""
+    take_dir = Path(take_dir).resolve()
+    for folder in [take_dir, *take_dir.parents]:
+        for name in CALIBRATION_NAMES:
+            p = folder / name
+            if p.is_file():
+                return p
+    raise InputError(f"{take_dir}: no calibration.yaml, calibration.toml or intri.yml in the take or its parent folders")

@@ -1,0 +1,296 @@
+"""A take on disk (DESIGN.md, "A take on disk").
+
+``<take>/frames/<cam>/<frame>.png|jpg`` or ``<take>/videos/<cam>.mp4``; ``background/<cam>.png`` or
+``background/<cam>/*``; ``masks/<cam>/<frame>.png`` written by ``subtract-background``; a
+calibration in the take or a parent folder. Camera order is the calibration's order.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from scapecap.errors import InputError
+from scapecap.geometry.camera import Camera
+from scapecap.io.calibration import find_calibration, read_calibration
+from scapecap.io.files import IMAGE_SUFFIXES, list_images, natural_key, read_image, read_mask
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+
+
+def image_header_wh(path) -> tuple[int, int] | None:
+    """(width, height) from a PNG or JPEG header without decoding; None if not recognised."""
+    with open(path, "rb") as f:
+        head = f.read(32)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+            return struct.unpack(">II", head[16:24])
+        if head[:2] != b"\xff\xd8":
+            return None
+        f.seek(2)
+        while True:
+            marker = f.read(2)
+            if len(marker) < 2 or marker[0] != 0xFF:
+                return None
+            if marker[1] in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+                data = f.read(7)
+                h, w = struct.unpack(">HH", data[3:7])
+                return w, h
+            length = struct.unpack(">H", f.read(2))[0]
+            f.seek(length - 2, 1)
+
+
+def parse_camera_selection(names: list[str], views: int | None = None, cameras: str | None = None) -> list[str]:
+    """Cameras chosen by ``--views N`` (the first N) or ``--cameras a,b,c`` (by name, that order)."""
+    chosen = list(names)
+    if cameras:
+        wanted = [c.strip() for c in cameras.split(",") if c.strip()]
+        unknown = [c for c in wanted if c not in names]
+        if unknown:
+            raise InputError(f"--cameras: unknown camera(s) {', '.join(unknown)}; the calibration has {', '.join(names)}")
+        chosen = wanted
+    if views is not None:
+        if views < 1 or views > len(chosen):
+            raise InputError(f"--views: expected 1..{len(chosen)}; got {views}")
+        chosen = chosen[:views]
+    return chosen
+
+
+@dataclass
+class Take:
+    """An opened take. Use :meth:`Take.open`."""
+
+    root: Path
+    calibration_path: Path
+    cameras: list[Camera]
+    frame_names: list[str]
+    _frame_files: dict = field(default_factory=dict, repr=False)  # cam -> {frame: Path}
+    _videos: dict = field(default_factory=dict, repr=False)  # cam -> Path
+    _captures: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def camera_names(self) -> list[str]:
+        return [c.name for c in self.cameras]
+
+    def camera(self, name: str) -> Camera:
+        for c in self.cameras:
+            if c.name == name:
+                return c
+        raise InputError(f"{self.root}: no camera '{name}'")
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def open(cls, root, calibration=None, views: int | None = None, cameras: str | None = None,
+             require_frames: bool = True) -> "Take":
+        """Open a take folder and check it against its calibration.
+
+        ``require_frames=False`` accepts a take that has only masks (frame names then come from masks/).
+        """
+        root = Path(root)
+        if not root.is_dir():
+            raise InputError(f"{root}: take folder not found")
+        calib_path = Path(calibration) if calibration else find_calibration(root)
+        frames_dir, videos_dir = root / "frames", root / "videos"
+
+        def size_lookup(name):
+            files = list_images(frames_dir / name) if (frames_dir / name).is_dir() else []
+            if files:
+                wh = image_header_wh(files[0])
+                if wh is None:
+                    img = read_image(files[0])
+                    wh = (img.shape[1], img.shape[0])
+                return wh
+            video = _find_video(videos_dir, name)
+            if video is not None:
+                cap = cv2.VideoCapture(str(video))
+                wh = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+                cap.release()
+                return wh
+            raise InputError(f"{calib_path}: camera '{name}': image size unknown (no frames/{name}/)")
+
+        all_cams = read_calibration(calib_path, size_lookup=size_lookup)
+        names = [c.name for c in all_cams]
+        chosen = parse_camera_selection(names, views, cameras)
+        cams = [c for n in chosen for c in all_cams if c.name == n]
+
+        frame_files, videos = {}, {}
+        if frames_dir.is_dir():
+            folders = sorted([p.name for p in frames_dir.iterdir() if p.is_dir()], key=natural_key)
+            unknown = [f for f in folders if f not in names]
+            if unknown:
+                raise InputError(f"{frames_dir}: folder(s) {', '.join(unknown)} name no camera in {calib_path.name} ({', '.join(names)})")
+        for name in chosen:
+            folder = frames_dir / name
+            if folder.is_dir():
+                frame_files[name] = {p.stem: p for p in list_images(folder)}
+                continue
+            video = _find_video(videos_dir, name)
+            if video is not None:
+                videos[name] = video
+                continue
+            if require_frames:
+                raise InputError(f"{root}: camera '{name}': no frames/{name}/ folder and no videos/{name}.mp4")
+        take = cls(root, calib_path, cams, [], frame_files, videos)
+        take.frame_names = take._consistent_frames(require_frames)
+        if require_frames and not take.frame_names:
+            raise InputError(f"{root}: empty take (no frames)")
+        return take
+
+    def _consistent_frames(self, require_frames: bool) -> list[str]:
+        sets = {}
+        for name in self.camera_names:
+            if name in self._frame_files:
+                sets[name] = list(self._frame_files[name])
+            elif name in self._videos:
+                sets[name] = [f"{i:06d}" for i in range(_video_length(self._videos[name]))]
+            elif not require_frames:
+                mdir = self.root / "masks" / name
+                sets[name] = [p.stem for p in list_images(mdir)] if mdir.is_dir() else []
+        if not sets:
+            return []
+        first_cam = next(iter(sets))
+        ref = set(sets[first_cam])
+        for name, frames in sets.items():
+            s = set(frames)
+            if s != ref:
+                diff = sorted(ref ^ s, key=natural_key)
+                raise InputError(
+                    f"{self.root}: camera '{name}' and camera '{first_cam}' have different frames (e.g. '{diff[0]}')"
+                )
+        return sorted(ref, key=natural_key)
+
+    # ------------------------------------------------------------------ frames
+    def select_frames(self, spec: str | None) -> list[str]:
+        """Frames chosen by ``--frames``: None/'all', names or indices 'a,b', ranges 'i:j[:step]' (indices)."""
+        return select_frames(self.frame_names, spec)
+
+    def frame_path(self, cam: str, frame: str) -> Path | None:
+        return self._frame_files.get(cam, {}).get(frame)
+
+    def read_frame(self, cam: str, frame: str) -> np.ndarray:
+        """(H, W, 3) uint8 BGR frame of camera ``cam``; checked against the calibration's image size."""
+        if cam in self._frame_files:
+            path = self._frame_files[cam].get(frame)
+            if path is None:
+                raise InputError(f"{self.root / 'frames' / cam}: frame '{frame}' missing")
+            img = read_image(path)
+            where = path
+        elif cam in self._videos:
+            img = self._read_video_frame(cam, int(frame))
+            where = f"{self._videos[cam]} frame {frame}"
+        else:
+            raise InputError(f"{self.root}: camera '{cam}': no frames")
+        w, h = self.camera(cam).size_wh
+        if img.shape[:2] != (h, w):
+            raise InputError(f"{where}: image is {img.shape[1]}x{img.shape[0]} but the calibration says {w}x{h} for camera '{cam}'")
+        return img
+
+    def _read_video_frame(self, cam, index):
+        cap, pos = self._captures.get(cam, (None, -1))
+        if cap is None or index != pos + 1:
+            if cap is not None:
+                cap.release()
+            cap = cv2.VideoCapture(str(self._videos[cam]))
+            cap.set(cv2.CAP_PROP_POS_FRAMES, index)
+        ok, img = cap.read()
+        self._captures[cam] = (cap, index)
+        if not ok:
+            raise InputError(f"{self._videos[cam]}: cannot read frame {index}")
+        return img
+
+    def has_rgb(self, cam: str) -> bool:
+        return cam in self._frame_files or cam in self._videos
+
+    # ------------------------------------------------------------------ background
+    def background_plates(self, cam: str) -> list[np.ndarray]:
+        """Clean plates of camera ``cam``: ``background/<cam>.<ext>`` or every image in ``background/<cam>/``."""
+        bdir = self.root / "background"
+        folder = bdir / cam
+        if folder.is_dir():
+            files = list_images(folder)
+        else:
+            files = [bdir / f"{cam}{s}" for s in IMAGE_SUFFIXES if (bdir / f"{cam}{s}").is_file()][:1]
+        if not files:
+            raise InputError(f"{bdir}: no clean plate for camera '{cam}' (expected background/{cam}.png or background/{cam}/)")
+        w, h = self.camera(cam).size_wh
+        plates = []
+        for p in files:
+            img = read_image(p)
+            if img.shape[:2] != (h, w):
+                raise InputError(f"{p}: background is {img.shape[1]}x{img.shape[0]} but camera '{cam}' is {w}x{h}")
+            plates.append(img)
+        return plates
+
+    # ------------------------------------------------------------------ masks
+    def mask_path(self, cam: str, frame: str, masks_dir=None) -> Path:
+        return Path(masks_dir or self.root / "masks") / cam / f"{frame}.png"
+
+    def read_mask(self, cam: str, frame: str, masks_dir=None) -> np.ndarray | None:
+        """(H, W) bool mask, or None when the file does not exist."""
+        p = self.mask_path(cam, frame, masks_dir)
+        if not p.is_file():
+            return None
+        m = read_mask(p)
+        w, h = self.camera(cam).size_wh
+        if m.shape != (h, w):
+            raise InputError(f"{p}: mask is {m.shape[1]}x{m.shape[0]} but camera '{cam}' is {w}x{h}")
+        return m
+
+    def read_masks(self, frame: str, masks_dir=None) -> list[np.ndarray | None]:
+        """Masks of one frame, camera-first (C entries, None where missing)."""
+        return [self.read_mask(c, frame, masks_dir) for c in self.camera_names]
+
+    def close(self):
+        for cap, _ in self._captures.values():
+            cap.release()
+        self._captures.clear()
+
+
+def _find_video(videos_dir: Path, name: str):
+    for s in VIDEO_SUFFIXES:
+        p = videos_dir / f"{name}{s}"
+        if p.is_file():
+            return p
+    return None
+
+
+def _video_length(path) -> int:
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(f"{path}: cannot open video")
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    return n
+
+
+def select_frames(frame_names: list[str], spec: str | None) -> list[str]:
+    """``--frames`` grammar: None or 'all'; a comma list of frame names or integer indices;
+    Python-style index ranges 'start:stop[:step]' (e.g. '0:10', '::2')."""
+    if spec is None or spec.strip() in ("", "all"):
+        return list(frame_names)
+    out = []
+    for part in spec.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if part in frame_names:
+            out.append(part)
+        elif ":" in part:
+            try:
+                bits = [int(b) if b.strip() else None for b in part.split(":")]
+                out += frame_names[slice(*bits)]
+            except (ValueError, TypeError):
+                raise InputError(f"--frames: cannot read range '{part}'") from None
+        else:
+            try:
+                i = int(part)
+            except ValueError:
+                raise InputError(f"--frames: no frame '{part}' in the take") from None
+            if not -len(frame_names) <= i < len(frame_names):
+                raise InputError(f"--frames: index {i} out of range (the take has {len(frame_names)} frames)")
+            out.append(frame_names[i])
+    seen = set()
+    return [f for f in out if not (f in seen or seen.add(f))]
