@@ -1,0 +1,293 @@
+"""The silhouette likelihood of the paper (section 5, eq. 5), precision and recall (section 6.1).
+
+For one view with observed foreground F^I and hypothesis silhouette F^H, and their Chamfer
+distance maps C^I, C^H (Euclidean distance of a pixel to the nearest foreground pixel of that
+silhouette, 0 inside it):
+
+    cost_view = (1 / |p|) * sum_p ( a * F^H_p * C^I_p  +  (1 - a) * F^I_p * C^H_p )       (eq. 5)
+
+and the total cost is the mean of cost_view over the views that have an observed mask.
+
+Normalization (so that costs at two image resolutions are comparable, for coarse-to-fine):
+distances are divided by the image diagonal ``sqrt(W^2 + H^2)`` in pixels and the sum by the
+number of pixels ``|p| = W * H``. Halving the resolution then leaves the cost of the same
+geometric misfit about the same (area fractions and relative distances are scale-free). When a
+silhouette is empty its distance map is taken as 1 (one diagonal) everywhere.
+
+The first term ("model outside the observed silhouette", precision-like) is weighed by ``a``,
+the second ("observed foreground the model does not explain", recall-like) by ``1 - a``; the
+paper weighs the first more because clothing widens image silhouettes. Default ``a = 0.75``.
+
+Speed: C^I is computed once per frame (:class:`ObservedSilhouettes`); C^H per hypothesis only
+on the union bounding box of F^H and F^I. With OpenCV's exact Euclidean transform
+(``DIST_MASK_PRECISE``) that crop gives exactly the full-image values wherever they are
+used: every foreground pixel of F^H lies inside the crop, and the sum only reads C^H at
+pixels of F^I, which lie inside it too.
+
+Lens distortion: observed masks are undistorted (``Camera.undistort_mask``, nearest neighbour)
+once per frame to match the renderer's ideal pinhole image (:mod:`scapecap.render.silhouette`).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+#: Default weight of the F^H C^I term (model outside the observed silhouette).
+DEFAULT_A = 0.75
+
+
+# ---------------------------------------------------------------------- pure helpers
+def bbox(mask: np.ndarray):
+    """Bounding box of the True pixels: ``(y0, y1, x0, x1)``, half-open, or None when empty."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def union_box(a, b):
+    """Union of two ``(y0, y1, x0, x1)`` boxes (either may be None)."""
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
+
+
+def distance_map(mask: np.ndarray) -> np.ndarray:
+    """Chamfer (exact Euclidean) distance map of a silhouette.
+
+    mask : (H, W) bool -> (H, W) float32, pixels: distance of each pixel centre to the nearest
+    True pixel centre, 0 on the silhouette. An empty mask gives ``inf`` everywhere.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return np.full(m.shape, np.inf, dtype=np.float32)
+    return cv2.distanceTransform((~m).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+
+def cropped_distance_map(mask: np.ndarray, box) -> np.ndarray:
+    """``distance_map(mask)[y0:y1, x0:x1]`` computed on the crop only.
+
+    Exact when ``box`` contains every True pixel of ``mask`` (see module docstring).
+    """
+    y0, y1, x0, x1 = box
+    return distance_map(mask[y0:y1, x0:x1])
+
+
+def downscale_mask(mask: np.ndarray, size_wh) -> np.ndarray:
+    """A binary mask resized to ``size_wh`` (area average, then >= 0.5) -> (h, w) bool.
+
+    Pixel centres map as ``Camera.scaled`` does (``u' = f (u + 0.5) - 0.5``).
+    """
+    m = np.asarray(mask, dtype=np.float32)
+    w, h = int(size_wh[0]), int(size_wh[1])
+    if m.shape == (h, w):
+        return m >= 0.5
+    return cv2.resize(m, (w, h), interpolation=cv2.INTER_AREA) >= 0.5
+
+
+def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, obs_box, diag: float):
+    """The two sums of eq. 5 for one view, normalized (distances / diagonal, sums / pixels).
+
+    Parameters
+    ----------
+    model : (H, W) bool, F^H.
+    obs_dist : (H, W) float32, C^I already divided by ``diag`` (1 everywhere if F^I is empty).
+    obs_mask : (H, W) bool, F^I.
+    obs_box : F^I's ``bbox`` or None.
+    diag : float, image diagonal, pixels.
+
+    Returns
+    -------
+    (term_h, term_i) : floats, ``sum F^H C^I / |p|`` and ``sum F^I C^H / |p|``.
+    """
+    n = float(model.size)
+    mbox = bbox(model)
+    if mbox is None:
+        n_obs = 0 if obs_box is None else int(np.count_nonzero(obs_mask[obs_box[0]:obs_box[1], obs_box[2]:obs_box[3]]))
+        return 0.0, n_obs / n
+    y0, y1, x0, x1 = mbox
+    fh = model[y0:y1, x0:x1]
+    term_h = float(np.sum(obs_dist[y0:y1, x0:x1], where=fh, dtype=np.float64)) / n
+    if obs_box is None:
+        return term_h, 0.0
+    ub = union_box(mbox, obs_box)
+    y0, y1, x0, x1 = ub
+    ch = cropped_distance_map(model, ub)
+    term_i = float(np.sum(ch, where=obs_mask[y0:y1, x0:x1], dtype=np.float64)) / (diag * n)
+    return term_h, term_i
+
+
+def overlap_counts(model: np.ndarray, obs_mask: np.ndarray):
+    """(|F^H & F^I|, |F^H|, |F^I|) pixel counts of one view."""
+    return (int(np.count_nonzero(model & obs_mask)), int(np.count_nonzero(model)),
+            int(np.count_nonzero(obs_mask)))
+
+
+def _ratio(num, den):
+    return float(num) / float(den) if den > 0 else 0.0
+
+
+# ---------------------------------------------------------------------- observed frame
+class ObservedSilhouettes:
+    """The observed silhouettes of one frame, prepared for many likelihood evaluations.
+
+    Parameters
+    ----------
+    masks : sequence of (H, W) bool/uint8 or None
+        One per camera, in camera order, at the cameras' full resolution, as segmented (i.e.
+        *distorted*). None marks a missing view (skipped by the cost).
+    cameras : sequence of Camera
+        Full-resolution cameras.
+    scale : float
+        Work at ``camera.scaled(scale)`` resolution (coarse-to-fine): masks are undistorted at
+        full resolution, then area-downscaled.
+    undistort : bool
+        Undistort the masks with the cameras' lens model (default). Pass False for masks that
+        are already ideal-pinhole images (e.g. rendered by :class:`SilhouetteRenderer`).
+
+    Attributes
+    ----------
+    cameras : list of Camera, scaled.
+    views : list of int, indices of the cameras with a mask.
+    masks, distance, boxes, counts : per *camera* lists (None for missing views): the ideal
+        (undistorted, scaled) masks (H, W) bool, C^I / diagonal (H, W) float32, bounding boxes,
+        pixel counts.
+    diagonals : per camera image diagonal, pixels.
+    """
+
+    def __init__(self, masks, cameras, scale: float = 1.0, undistort: bool = True):
+        cams = list(cameras)
+        masks = list(masks)
+        if len(masks) != len(cams):
+            raise ValueError(f"need one mask (or None) per camera: {len(cams)} cameras, {len(masks)} masks")
+        self.scale = float(scale)
+        self.cameras = [c.scaled(scale) if scale != 1.0 else c for c in cams]
+        self.views = []
+        self.masks, self.distance, self.boxes, self.counts = [], [], [], []
+        self.diagonals = [float(np.hypot(c.width, c.height)) for c in self.cameras]
+        for i, (m, cam, scam) in enumerate(zip(masks, cams, self.cameras)):
+            if m is None:
+                for lst in (self.masks, self.distance, self.boxes, self.counts):
+                    lst.append(None)
+                continue
+            m = np.asarray(m)
+            if m.shape != (cam.height, cam.width):
+                raise ValueError(f"mask {i} ({cam.name}) must be {(cam.height, cam.width)} (H, W); got {m.shape}")
+            m = m > 0 if m.dtype != bool else m
+            if undistort and cam.has_distortion:
+                m = cam.undistort_mask(m)
+            m = downscale_mask(m, scam.size_wh)
+            d = distance_map(m)
+            d = np.minimum(d / np.float32(self.diagonals[i]), np.float32(1.0))
+            self.views.append(i)
+            self.masks.append(m)
+            self.distance.append(d.astype(np.float32))
+            self.boxes.append(bbox(m))
+            self.counts.append(int(np.count_nonzero(m)))
+        if not self.views:
+            raise ValueError("no observed silhouette: every mask is None")
+
+    def terms(self, model_masks):
+        """Per active view (term_h, term_i) for rendered masks given in ``self.views`` order."""
+        out = []
+        for k, i in enumerate(self.views):
+            out.append(view_terms(model_masks[k], self.distance[i], self.masks[i], self.boxes[i], self.diagonals[i]))
+        return out
+
+    def cost(self, model_masks, a: float = DEFAULT_A) -> float:
+        """Eq. 5 averaged over the active views; ``model_masks`` in ``self.views`` order."""
+        t = self.terms(model_masks)
+        return float(np.mean([a * th + (1.0 - a) * ti for th, ti in t]))
+
+    def precision_recall(self, model_masks) -> dict:
+        """Precision |F^H & F^I| / |F^H| and recall |F^H & F^I| / |F^I|, per view and overall.
+
+        Returns ``{'precision': p, 'recall': r, 'views': [{'camera', 'precision', 'recall'}, ...]}``;
+        overall values pool the pixel counts of all active views. An empty denominator gives 0.
+        """
+        views, tot = [], np.zeros(3, dtype=np.int64)
+        for k, i in enumerate(self.views):
+            inter, nh, ni = overlap_counts(model_masks[k], self.masks[i])
+            tot += (inter, nh, ni)
+            views.append({"camera": self.cameras[i].name, "precision": _ratio(inter, nh), "recall": _ratio(inter, ni)})
+        return {"precision": _ratio(tot[0], tot[1]), "recall": _ratio(tot[0], tot[2]), "views": views}
+
+
+# ---------------------------------------------------------------------- fast path
+class Likelihood:
+    """Render-and-compare likelihood of meshes against one frame's silhouettes (eq. 5).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, full resolution.
+    masks : sequence of (H, W) bool or None, observed (distorted) masks, None = missing view.
+    faces : (F, 3) int, the mesh topology.
+    scale : float, image scale (coarse-to-fine), e.g. 0.5.
+    a : float in [0, 1], weight of the F^H C^I term.
+    backend : 'auto' | 'gl' | 'cpu', see :class:`SilhouetteRenderer`.
+    renderer : SilhouetteRenderer, optional, reuse one (same cameras, faces and scale).
+    undistort : bool, see :class:`ObservedSilhouettes`.
+
+    Use :meth:`set_masks` for the next frame (keeps the renderer), :meth:`release` at the end.
+    """
+
+    def __init__(self, cameras, masks, faces, scale: float = 1.0, a: float = DEFAULT_A, backend: str = "auto",
+                 renderer=None, undistort: bool = True):
+        from scapecap.render.silhouette import SilhouetteRenderer
+
+        if not 0.0 <= a <= 1.0:
+            raise ValueError(f"a must be in [0, 1]; got {a!r}")
+        self.a = float(a)
+        self._cameras = list(cameras)
+        self.undistort = undistort
+        self.observed = ObservedSilhouettes(masks, self._cameras, scale, undistort)
+        self._own = renderer is None
+        self.renderer = renderer if renderer is not None else SilhouetteRenderer(self._cameras, faces, scale=scale,
+                                                                                 backend=backend)
+        if abs(self.renderer.scale - self.observed.scale) > 1e-12:
+            raise ValueError(f"renderer scale {self.renderer.scale} != likelihood scale {scale}")
+        self.evaluations = 0
+
+    @property
+    def views(self):
+        """Indices of the cameras that have an observed mask."""
+        return self.observed.views
+
+    def set_masks(self, masks) -> None:
+        """Replace the observed silhouettes (next frame), keeping cameras, scale and renderer."""
+        self.observed = ObservedSilhouettes(masks, self._cameras, self.observed.scale, self.undistort)
+
+    def render(self, vertices):
+        """Model silhouettes (ideal images at this scale) of the active views, in ``views`` order."""
+        return self.renderer.render(vertices, views=self.views)
+
+    def cost(self, vertices) -> float:
+        """Eq. 5 averaged over active views for one mesh ``vertices (V, 3)``, meters, world frame."""
+        self.evaluations += 1
+        return self.observed.cost(self.render(vertices), self.a)
+
+    def costs(self, vertices) -> np.ndarray:
+        """Costs of a batch ``(B, V, 3)`` -> (B,) float64 (one render call, batched readbacks)."""
+        v = np.asarray(vertices)
+        if v.ndim != 3:
+            raise ValueError(f"vertices must be (B, V, 3); got {v.shape}")
+        masks = self.renderer.render_batch(v, views=self.views)
+        self.evaluations += len(v)
+        return np.array([self.observed.cost(m, self.a) for m in masks], dtype=np.float64)
+
+    def terms(self, vertices):
+        """Per active view (term_h, term_i) of eq. 5, normalized (for diagnostics)."""
+        return self.observed.terms(self.render(vertices))
+
+    def precision_recall(self, vertices) -> dict:
+        """Silhouette precision and recall of one mesh, see :meth:`ObservedSilhouettes.precision_recall`."""
+        return self.observed.precision_recall(self.render(vertices))
+
+    def release(self) -> None:
+        """Release the renderer if this object created it."""
+        if self._own:
+            self.renderer.release()
