@@ -20,7 +20,7 @@ paper weighs the first more because clothing widens image silhouettes. Default `
 
 Speed: C^I is computed once per frame (:class:`ObservedSilhouettes`); C^H per hypothesis only
 on the union bounding box of F^H and F^I. With OpenCV's exact Euclidean transform
-(``DIST_MASK_PRECISE``) that crop gives exactly the full-image values wherever they are
+(``DIST_MASK_PRECISE``) that crop gives the full-image values (to float32 rounding) wherever they are
 used: every foreground pixel of F^H lies inside the crop, and the sum only reads C^H at
 pixels of F^I, which lie inside it too.
 
