@@ -43,7 +43,7 @@ def overlap_image(observed: np.ndarray, model: np.ndarray) -> np.ndarray:
 def tile(images, cols: int | None = None, pad: int = 4, labels=None) -> np.ndarray:
     """Tile BGR images (H_i, W_i, 3) uint8 into one grid image, row-major, padded with grey.
 
-    cols defaults to ceil(sqrt(n)); cells are the largest image size; ``labels`` (optional
+    cols defaults to ceil(sqrt(n)) (at most n); cells are the largest image size; ``labels`` (optional
     strings) are written at each cell's top-left corner.
     """
     imgs = [np.asarray(i) for i in images]
@@ -51,7 +51,7 @@ def tile(images, cols: int | None = None, pad: int = 4, labels=None) -> np.ndarr
         raise ValueError("need at least one image")
     imgs = [cv2.cvtColor(i, cv2.COLOR_GRAY2BGR) if i.ndim == 2 else i for i in imgs]
     n = len(imgs)
-    cols = int(np.ceil(np.sqrt(n))) if cols is None else max(1, int(cols))
+    cols = int(np.ceil(np.sqrt(n))) if cols is None else max(1, min(int(cols), n))
     rows = int(np.ceil(n / cols))
     ch = max(i.shape[0] for i in imgs)
     cw = max(i.shape[1] for i in imgs)

@@ -1,7 +1,7 @@
 """Stand-in scene for tests and benchmarks: a capsule "body" and a ring of cameras.
 
 Until the SCAPE body exists, a union of closed capsules of similar size and triangle count
-(~26.9k triangles for ``'full'``, ~3k for ``'low'``) has the renderer's costs of a body mesh.
+(~26.9k triangles for ``'full'``, ~3.5k for ``'low'``) has the renderer's costs of a body mesh.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def standin_body(resolution: str = "full"):
     Parameters
     ----------
     resolution : {'full', 'low'}
-        'full': 26,880 triangles (like the 26,756 of the MakeHuman body), 'low': 3,072.
+        'full': 26,880 triangles (like the 26,756 of the MakeHuman body), 'low': 3,456.
 
     Returns
     -------
