@@ -12,9 +12,11 @@ None after one ``warnings.warn`` and the renderers fall back to the CPU rasteriz
 
 from __future__ import annotations
 
+import os
 import warnings
 
 _SHARED = None
+_PID = None
 _FAILED = False
 _WARNED = False
 
@@ -43,15 +45,20 @@ def shared_context():
     """The process-wide EGL context shared by all renderers, or None when EGL is unavailable.
 
     The first failure emits one ``RuntimeWarning`` (renderers then use the CPU rasterizer);
-    later calls return None silently.
+    later calls return None silently. A process forked after the context was made gets its
+    own new context (EGL contexts do not survive ``fork``; renderers made before the fork
+    must not be used in the child).
     """
-    global _SHARED, _FAILED, _WARNED
-    if _SHARED is not None:
+    global _SHARED, _FAILED, _WARNED, _PID
+    if _SHARED is not None and _PID == os.getpid():
         return _SHARED
+    if _PID != os.getpid():  # a forked child must not use its parent's context
+        _SHARED = None
     if _FAILED:
         return None
     try:
         _SHARED = create_context()
+        _PID = os.getpid()
     except Exception as exc:  # noqa: BLE001 - any EGL/driver failure means: use the CPU
         _FAILED = True
         if not _WARNED:

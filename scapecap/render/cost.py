@@ -266,18 +266,31 @@ class Likelihood:
         return self.renderer.render(vertices, views=self.views)
 
     def cost(self, vertices) -> float:
-        """Eq. 5 averaged over active views for one mesh ``vertices (V, 3)``, meters, world frame."""
+        """Eq. 5 averaged over active views for one mesh ``vertices (V, 3)``, meters, world frame.
+
+        Non-finite vertices (a failed mesh rebuild) give ``inf`` without rendering.
+        """
         self.evaluations += 1
-        return self.observed.cost(self.render(vertices), self.a)
+        v = np.asarray(vertices)
+        if not np.isfinite(v).all():
+            return float("inf")
+        return self.observed.cost(self.render(v), self.a)
 
     def costs(self, vertices) -> np.ndarray:
-        """Costs of a batch ``(B, V, 3)`` -> (B,) float64 (one render call, batched readbacks)."""
+        """Costs of a batch ``(B, V, 3)`` -> (B,) float64 (one render call, batched readbacks).
+
+        Meshes with non-finite vertices cost ``inf``.
+        """
         v = np.asarray(vertices)
         if v.ndim != 3:
             raise ValueError(f"vertices must be (B, V, 3); got {v.shape}")
-        masks = self.renderer.render_batch(v, views=self.views)
         self.evaluations += len(v)
-        return np.array([self.observed.cost(m, self.a) for m in masks], dtype=np.float64)
+        out = np.full(len(v), np.inf)
+        ok = np.flatnonzero(np.isfinite(v).all(axis=(1, 2)))
+        if ok.size:
+            masks = self.renderer.render_batch(v[ok], views=self.views)
+            out[ok] = [self.observed.cost(m, self.a) for m in masks]
+        return out
 
     def terms(self, vertices):
         """Per active view (term_h, term_i) of eq. 5, normalized (for diagnostics)."""
@@ -286,6 +299,16 @@ class Likelihood:
     def precision_recall(self, vertices) -> dict:
         """Silhouette precision and recall of one mesh, see :meth:`ObservedSilhouettes.precision_recall`."""
         return self.observed.precision_recall(self.render(vertices))
+
+    def overlap_picture(self, vertices, cols=None) -> np.ndarray:
+        """Fig. 5 (middle row) of one mesh: per active view observed red, model blue, overlap
+        yellow, tiled and labelled with the camera names -> (H', W', 3) uint8 BGR."""
+        from scapecap.render.overlay import overlap_tiles
+
+        models = self.render(vertices)
+        obs = [self.observed.masks[i] for i in self.views]
+        names = [self.observed.cameras[i].name for i in self.views]
+        return overlap_tiles(obs, list(models), names=names, cols=cols)
 
     def release(self) -> None:
         """Release the renderer if this object created it."""

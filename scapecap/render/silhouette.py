@@ -148,7 +148,7 @@ class SilhouetteRenderer:
         self._rb = ctx.renderbuffer((self.width, self.slot_h * self.chunk), components=1, dtype="f1")
         self._fbo = ctx.framebuffer(color_attachments=[self._rb])
         self._n_index = nf * 3
-        self._front = None  # decided from the first mesh when winding == 'auto'
+        self._exact = None  # readback bytes verified to be 0/1 (see _render_chunk)
         self._moderngl = moderngl
 
     def _cull_setup(self, vertices):
@@ -251,7 +251,10 @@ class SilhouetteRenderer:
                 self._mvp.write(self._mvps[c])
                 self._vao.render(mgl.TRIANGLES, vertices=self._n_index, first=b * self._n_index)
         data = fbo.read(viewport=(0, 0, self.width, rows), components=1, dtype="f1", alignment=1)
-        img = np.frombuffer(data, dtype=np.uint8).view(bool).reshape(nb, self.slot_h, self.width)
+        img = np.frombuffer(data, dtype=np.uint8)
+        if self._exact is None:  # the driver stores 1/255 as byte 1 (checked once, cheap after)
+            self._exact = bool(img.max(initial=0) <= 1)
+        img = (img.view(bool) if self._exact else img != 0).reshape(nb, self.slot_h, self.width)
         if self.uniform:
             h, w = self.sizes_hw[0]
             full = img.reshape(nb, len(self.cameras), h, self.width)

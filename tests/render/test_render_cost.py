@@ -175,3 +175,21 @@ def test_distorted_observations_are_undistorted():
     assert good < 0.2 * naive
     pr = Likelihood(real, recorded, f).precision_recall(v)
     assert pr["precision"] > 0.97 and pr["recall"] > 0.97
+
+
+@gl
+def test_likelihood_nonfinite_and_picture():
+    v, f = standin_body("low")
+    cams = ring_cameras(2, (160, 120))
+    truth = SilhouetteRenderer(cams, f).render(v + [0.05, 0, 0])
+    L = Likelihood(cams, list(truth), f, undistort=False)
+    bad = v.copy()
+    bad[3] = np.nan
+    assert L.cost(bad) == np.inf
+    cs = L.costs(np.stack([v, bad, v]))
+    assert cs[1] == np.inf and cs[0] == cs[2] == L.cost(v) and np.isfinite(cs[0])
+    pic = L.overlap_picture(v)
+    assert pic.dtype == np.uint8 and pic.shape[2] == 3
+    colours = {tuple(c) for c in pic.reshape(-1, 3)}
+    assert {(0, 0, 255), (255, 0, 0), (0, 255, 255)} <= colours
+    L.release()

@@ -126,3 +126,28 @@ def test_cpu_backend_and_bad_input(scene):
         SilhouetteRenderer(cams, f, backend="vulkan")
     with pytest.raises(ValueError, match="out of range"):
         r.render(v, views=[5])
+
+
+def test_egl_failure_falls_back_to_cpu_with_one_warning(monkeypatch, scene):
+    import moderngl
+
+    v, f, cams = scene
+
+    def broken(*a, **k):
+        raise RuntimeError("no EGL here")
+
+    monkeypatch.setattr(moderngl, "create_context", broken)
+    monkeypatch.setattr(context, "_SHARED", None)
+    monkeypatch.setattr(context, "_FAILED", False)
+    monkeypatch.setattr(context, "_WARNED", False)
+    with pytest.warns(RuntimeWarning, match="CPU rasterizer"):
+        r = SilhouetteRenderer(cams[:1], f, scale=0.25)
+    assert r.backend == "cpu"
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r2 = SilhouetteRenderer(cams[:1], f, scale=0.25)  # no second warning
+    np.testing.assert_array_equal(r.render(v), r2.render(v))
+    with pytest.raises(RuntimeError, match="no EGL"):
+        SilhouetteRenderer(cams[:1], f, backend="gl")
