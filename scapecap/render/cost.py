@@ -231,12 +231,14 @@ class Likelihood:
     backend : 'auto' | 'gl' | 'cpu', see :class:`SilhouetteRenderer`.
     renderer : SilhouetteRenderer, optional, reuse one (same cameras, faces and scale).
     undistort : bool, see :class:`ObservedSilhouettes`.
+    winding, vertex_index : passed to :class:`SilhouetteRenderer` (a low-resolution sub-mesh:
+        ``faces`` over ``vertex_index``, with ``winding=None``; callers still pass full meshes).
 
     Use :meth:`set_masks` for the next frame (keeps the renderer), :meth:`release` at the end.
     """
 
     def __init__(self, cameras, masks, faces, scale: float = 1.0, a: float = DEFAULT_A, backend: str = "auto",
-                 renderer=None, undistort: bool = True):
+                 renderer=None, undistort: bool = True, winding="auto", vertex_index=None):
         from scapecap.render.silhouette import SilhouetteRenderer
 
         if not 0.0 <= a <= 1.0:
@@ -246,8 +248,10 @@ class Likelihood:
         self.undistort = undistort
         self.observed = ObservedSilhouettes(masks, self._cameras, scale, undistort)
         self._own = renderer is None
-        self.renderer = renderer if renderer is not None else SilhouetteRenderer(self._cameras, faces, scale=scale,
-                                                                                 backend=backend)
+        if renderer is None:
+            renderer = SilhouetteRenderer(self._cameras, faces, scale=scale, backend=backend, winding=winding,
+                                          vertex_index=vertex_index)
+        self.renderer = renderer
         if abs(self.renderer.scale - self.observed.scale) > 1e-12:
             raise ValueError(f"renderer scale {self.renderer.scale} != likelihood scale {scale}")
         self.evaluations = 0

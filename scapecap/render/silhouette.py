@@ -84,10 +84,14 @@ class SilhouetteRenderer:
         Most hypotheses per readback in :meth:`render_batch`.
     ctx : moderngl.Context, optional
         A context to use instead of the shared one (it is not released by :meth:`release`).
+    vertex_index : (V',) int, optional
+        Render the sub-mesh on these vertices only (``faces`` then index into ``vertex_index``):
+        callers pass full meshes and ``vertices[..., vertex_index, :]`` is drawn (a low-resolution
+        mesh from :func:`scapecap.render.lowres.low_resolution`).
     """
 
     def __init__(self, cameras, faces, scale: float = 1.0, backend: str = "auto", winding="auto",
-                 max_batch: int = MAX_BATCH, ctx=None):
+                 max_batch: int = MAX_BATCH, ctx=None, vertex_index=None):
         if backend not in ("auto", "gl", "cpu"):
             raise ValueError(f"backend must be 'auto', 'gl' or 'cpu'; got {backend!r}")
         if winding not in ("auto", "ccw", "cw", None):
@@ -106,6 +110,17 @@ class SilhouetteRenderer:
             raise ValueError("faces contain negative vertex indices")
         self.faces = np.ascontiguousarray(f, dtype=np.int32)
         self.n_vertices = int(self.faces.max()) + 1 if self.faces.size else 0
+        self.vertex_index = None
+        self._need = self.n_vertices
+        if vertex_index is not None:
+            vi = np.asarray(vertex_index)
+            if vi.ndim != 1 or not np.issubdtype(vi.dtype, np.integer) or (vi.size and vi.min() < 0):
+                raise ValueError(f"vertex_index must be (V',) non-negative integers; got {vi.shape} {vi.dtype}")
+            if self.n_vertices > len(vi):
+                raise ValueError(f"faces use {self.n_vertices} vertices but vertex_index has {len(vi)}")
+            self.vertex_index = vi.astype(np.int64)
+            self.n_vertices = len(vi)
+            self._need = int(vi.max()) + 1 if vi.size else 0
         self._winding = winding
         self.sizes_hw = [(c.height, c.width) for c in self.cameras]
         self.offsets = np.concatenate([[0], np.cumsum([h for h, _ in self.sizes_hw])]).astype(int)
@@ -170,8 +185,8 @@ class SilhouetteRenderer:
         v = np.asarray(vertices)
         want = "(B, V, 3)" if batch else "(V, 3)"
         nd = 3 if batch else 2
-        if v.ndim != nd or v.shape[-1] != 3 or v.shape[-2] < self.n_vertices:
-            raise ValueError(f"vertices must be {want} with V >= {self.n_vertices}; got {v.shape}")
+        if v.ndim != nd or v.shape[-1] != 3 or v.shape[-2] < self._need:
+            raise ValueError(f"vertices must be {want} with V >= {self._need}; got {v.shape}")
         return v
 
     def _views(self, views):
@@ -207,6 +222,8 @@ class SilhouetteRenderer:
         vertices : (B, V, 3) float, meters, world frame. ``views`` as in :meth:`render`.
         """
         v = self._check(vertices, batch=True)
+        if self.vertex_index is not None:
+            v = v[:, self.vertex_index]
         views = self._views(views)
         if self.backend == "cpu":
             res = []
