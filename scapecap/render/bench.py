@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from scapecap.render.cost import Likelihood, bbox, cropped_distance_map, union_box
+from scapecap.render.lowres import low_resolution
 from scapecap.render.silhouette import SilhouetteRenderer
 from scapecap.render.standin import ring_cameras, standin_body
 
@@ -22,6 +23,7 @@ CONFIGS = (
     ("320x240 low mesh", "low", 0.5, 200),
     ("320x240 full mesh", "full", 0.5, None),
     ("640x480 low mesh", "low", 1.0, None),
+    ("320x240 clustered 3k mesh, no culling", "cluster", 0.5, 200),
 )
 
 
@@ -39,13 +41,22 @@ def _per_call(fn, n, repeats=3):
 
 def bench_config(resolution: str, scale: float, n_hyp: int = 24, n_views: int = 4, seed: int = 0,
                  backend: str = "auto") -> dict:
-    """Milliseconds per hypothesis of each part and hypotheses per second for one set-up."""
+    """Milliseconds per hypothesis of each part and hypotheses per second for one set-up.
+
+    resolution : 'full', 'low' (stand-in meshes) or 'cluster' (full mesh, rendered through a
+    ~3k-triangle vertex-subset mesh without culling, as a fit's early iterations would).
+    """
     rng = np.random.default_rng(seed)
-    v, f = standin_body(resolution)
+    v, f = standin_body("full" if resolution == "cluster" else resolution)
     cams = ring_cameras(n_views, (640, 480))
     with SilhouetteRenderer(cams, f, backend=backend) as truth:
         observed = list(truth.render(v + np.array([0.02, -0.01, 0.0])))
-    lik = Likelihood(cams, observed, f, scale=scale, undistort=False, backend=backend)
+    if resolution == "cluster":  # the fit's coarse path: a vertex subset of the full mesh
+        index, f, _ = low_resolution(v, f, 3000)
+        lik = Likelihood(cams, observed, f, scale=scale, undistort=False, backend=backend, winding=None,
+                         vertex_index=index)
+    else:
+        lik = Likelihood(cams, observed, f, scale=scale, undistort=False, backend=backend)
     hyps = v[None] + rng.normal(0.0, 0.03, size=(n_hyp, 1, 3))
     k = iter(range(10**9))
 

@@ -210,7 +210,7 @@ class SilhouetteRenderer:
         Returns
         -------
         (C, H, W) bool when all views share one size, else a list of (H_c, W_c) bool.
-        The GL result is a view into an internal buffer copy: safe to keep.
+        Read-only (a view of the readback bytes, not reused by later calls: safe to keep).
         """
         v = self._check(vertices, batch=False)
         out = self.render_batch(v[None], views=views)
