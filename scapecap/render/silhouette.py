@@ -233,6 +233,8 @@ class SilhouetteRenderer:
             return np.array(res, dtype=bool) if (self.uniform and len(v)) else res
         parts = [self._render_chunk(v[s : s + self.chunk], views) for s in range(0, len(v), self.chunk)]
         if self.uniform:
+            if len(parts) == 1:
+                return parts[0]
             return np.concatenate(parts, axis=0) if parts else np.zeros((0, len(views)) + self.sizes_hw[0], bool)
         return [m for p in parts for m in p]
 
@@ -272,9 +274,11 @@ class SilhouetteRenderer:
                 self._vao.render(mgl.TRIANGLES, vertices=self._n_index, first=b * self._n_index)
         data = fbo.read(viewport=(0, 0, self.width, rows), components=1, dtype="f1", alignment=1)
         img = np.frombuffer(data, dtype=np.uint8)
-        if self._exact is None:  # the driver stores 1/255 as byte 1 (checked once, cheap after)
-            self._exact = bool(img.max(initial=0) <= 1)
-        img = (img.view(bool) if self._exact else img != 0).reshape(nb, self.slot_h, self.width)
+        if self._exact is None:  # does the driver store 1/255 as byte 1? (decided on a non-empty image)
+            top = int(img.max(initial=0))
+            if top > 0:
+                self._exact = top == 1
+        img = (img != 0 if self._exact is False else img.view(bool)).reshape(nb, self.slot_h, self.width)
         if self.uniform:
             h, w = self.sizes_hw[0]
             full = img.reshape(nb, len(self.cameras), h, self.width)
