@@ -1,0 +1,335 @@
+"""The cylinder-body tracker: annealed particle filter over frames, automatic initialization.
+
+Per frame (after :func:`usable_views` has dropped missing or empty masks):
+
+1. carve the visual hull of the masks (:mod:`scapecap.track.visual_hull`);
+2. without a previous state (first frame, after a skipped frame, or on a lost track):
+   *initialize* -- scale the cylinder body to the hull's height (first time only), put the pelvis
+   above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
+   thin-axis pair) with the rest pose, then a broad annealed search of the root and torso
+   (limbs at rest) from the best heading and from its front/back twin, then of all angles;
+3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
+   centroid's motion) and run one annealed search (``layers`` layers of ``particles``);
+4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs,
+   or the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from
+   the hull and keep whichever of the two estimates costs less.
+
+State: pose (35 angles, :mod:`scapecap.body.skeleton`) + T (3); the root's heading
+(``root_twist``) is searched without bounds and wrapped to [-pi, pi) in the result. A few angles
+that do not change a cylinder silhouette (``model.FROZEN_DOFS``) keep their starting values.
+Randomness: frame ``k`` uses ``np.random.default_rng([seed, k])``, so a run resumed at frame k
+gives the same numbers as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from scapecap.body import skeleton as sk
+from scapecap.fit.anneal import AnnealedSearch
+from scapecap.track.cost import TrackCost
+from scapecap.track.model import FROZEN_DOFS, N_POSE, STATE_DIM, CylinderBody
+from scapecap.track.visual_hull import carve, heading_candidates
+
+ROOT_TWIST = sk.pose_index("root_twist")
+ROOT_DOFS = [sk.pose_index(n) for n in ("root_flex", "root_lat", "root_twist")]
+TORSO_DOFS = [sk.pose_index(n) for n in ("torso_flex", "torso_lat", "torso_twist")]
+#: Working image width the automatic scale aims for, pixels.
+WORK_WIDTH_PX = 160
+#: A mask whose foreground covers more than this fraction of its image border is "partly outside".
+BORDER_FRACTION = 0.02
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """Tracker settings (defaults tuned for 3-4 views of 640x480).
+
+    particles, layers : the per-frame annealed search.
+    init_particles, init_layers : the broad search of an initialization.
+    noise : diffusion sigma at layer 0 as a fraction of each angle's range (capped at ``max_sigma``).
+    init_noise : the same for initializations.
+    translation_sigma_m : diffusion sigma of T at layer 0 (frame to frame), meters.
+    decay : factor on the sigmas from layer to layer. survival : target ESS / N per layer.
+    scale : working image scale (None: cameras scaled to ``WORK_WIDTH_PX`` wide).
+    headings : orientations tried by the heading search.
+    jump_factor, hull_distance_m, history : lost-track test (module docstring).
+    scale_to_subject : scale the cylinder body to the hull height at the first initialization.
+    edge_weight, penetration_weight : see :mod:`scapecap.track.cost`.
+    """
+
+    particles: int = 150
+    layers: int = 8
+    init_particles: int = 200
+    init_layers: int = 10
+    noise: float = 0.06
+    init_noise: float = 0.2
+    max_sigma: float = 0.3
+    translation_sigma_m: float = 0.04
+    decay: float = 0.75
+    survival: float = 0.5
+    scale: float | None = None
+    headings: int = 12
+    jump_factor: float = 3.0
+    hull_distance_m: float = 0.3
+    history: int = 10
+    scale_to_subject: bool = True
+    edge_weight: float = 0.2
+    penetration_weight: float = 3.0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class FrameResult:
+    """Tracking result of one frame (``state`` None when the frame was skipped)."""
+
+    frame: str
+    state: np.ndarray | None
+    cost: float = float("nan")
+    precision: float = float("nan")
+    recall: float = float("nan")
+    views: list = field(default_factory=list)
+    initialized: bool = False
+    reinitialized: bool = False
+    lost: bool = False
+    hull_centroid: list | None = None
+    hull_height: float | None = None
+    evaluations: int = 0
+    seconds: float = 0.0
+    warnings: list = field(default_factory=list)
+
+
+def usable_views(frame: str, camera_names, masks):
+    """Drop missing and empty masks; flag subjects partly outside a view.
+
+    Returns
+    -------
+    masks : list of (H, W) bool or None (None where a view cannot be used)
+    warnings : list of str, one line each, naming frame and camera
+    """
+    out, warnings = [], []
+    for name, m in zip(camera_names, masks):
+        if m is None:
+            warnings.append(f"frame {frame}: camera {name}: mask missing; going on without this view")
+            out.append(None)
+            continue
+        m = np.asarray(m, dtype=bool)
+        if not m.any():
+            warnings.append(f"frame {frame}: camera {name}: empty mask (no subject in view); going on without this view")
+            out.append(None)
+            continue
+        border = np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
+        if border.mean() > BORDER_FRACTION:
+            warnings.append(f"frame {frame}: camera {name}: the subject is partly outside the view "
+                            f"(mask touches the image border); using the visible part")
+        out.append(m)
+    return out, warnings
+
+
+def wrap_angle(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+class Tracker:
+    """Tracks the cylinder body through frames of one take.
+
+    Parameters
+    ----------
+    cameras : list of Camera (full resolution).
+    settings : TrackSettings
+    body : CylinderBody, optional (default :meth:`CylinderBody.default`).
+    backend : renderer backend.
+    """
+
+    def __init__(self, cameras, settings: TrackSettings = TrackSettings(), body: CylinderBody | None = None,
+                 backend: str = "auto", undistort: bool = True):
+        self.cameras = list(cameras)
+        self.settings = settings
+        self.base_body = body if body is not None else CylinderBody.default()
+        self.body = self.base_body
+        self.body_scale = 1.0
+        scale = settings.scale
+        if scale is None:
+            scale = min(1.0, WORK_WIDTH_PX / max(c.width for c in self.cameras))
+        self.work_scale = float(scale)
+        self.cost = TrackCost(self.body, self.cameras, scale=self.work_scale, edge_weight=settings.edge_weight,
+                              penetration_weight=settings.penetration_weight, backend=backend, undistort=undistort)
+        lo, hi = self.body.state_bounds()
+        lo[ROOT_TWIST], hi[ROOT_TWIST] = -np.inf, np.inf
+        self.lower, self.upper = lo, hi
+        rng_ = np.where(np.isfinite(hi - lo), hi - lo, 2 * np.pi)
+        self.angle_range = rng_[:N_POSE]
+        self.frozen = np.array([n in FROZEN_DOFS for n in sk.POSE_NAMES] + [False] * 3)
+        # carried state
+        self.state = None
+        self.hull_centroid = None
+        self.recent_costs: list = []
+
+    # ------------------------------------------------------------------ sigmas and searches
+    def sigmas(self, frac: float, translation_m: float, dofs=None) -> np.ndarray:
+        """(D,) layer-0 sigma per DOF; DOFs not in ``dofs`` (indices) and frozen DOFs get 0."""
+        s = np.zeros(STATE_DIM)
+        s[:N_POSE] = np.clip(frac * self.angle_range, 0.01, self.settings.max_sigma)
+        s[N_POSE:] = translation_m
+        s[N_POSE + 2] = 0.5 * translation_m
+        s[self.frozen] = 0.0
+        if dofs is not None:
+            keep = np.zeros(STATE_DIM, bool)
+            keep[dofs] = True
+            s[~keep] = 0.0
+        return s
+
+    def _search(self, sigma, particles, layers):
+        return AnnealedSearch(self.lower, self.upper, scale=np.ones(STATE_DIM), particles=particles, layers=layers,
+                              noise=sigma, decay=self.settings.decay, survival=self.settings.survival)
+
+    def _run(self, start, sigma, particles, layers, rng):
+        res = self._search(sigma, particles, layers).run(self.cost.costs, start, rng)
+        best = res.best.copy()
+        best[ROOT_TWIST] = wrap_angle(best[ROOT_TWIST])
+        return best, res.best_cost, res.evaluations
+
+    # ------------------------------------------------------------------ initialization
+    def set_body_scale(self, factor: float) -> None:
+        self.body_scale = float(factor)
+        self.body = self.base_body.scaled(factor) if factor != 1.0 else self.base_body
+        self.cost.set_body(self.body)
+
+    def initialize(self, hull, rng, start_pose=None):
+        """Broad search from the visual hull (module docstring, step 2). Returns (state, cost, evaluations)."""
+        s = self.settings
+        if s.scale_to_subject and self.state is None and self.body_scale == 1.0 and not hull.empty:
+            self.set_body_scale(float(np.clip(hull.height / self.base_body.height, 0.8, 1.25)))
+        pose = np.zeros(N_POSE) if start_pose is None else np.array(start_pose, dtype=np.float64)
+        T = self.body.translation_for(hull.centroid[:2])
+        evals = 0
+        # heading search over orientations, rest pose
+        heads = np.concatenate([np.arange(s.headings) * 2 * np.pi / s.headings, heading_candidates(hull)])
+        cand = np.tile(self.body.join(pose, T), (len(heads), 1))
+        cand[:, ROOT_TWIST] = wrap_angle(heads)
+        c = self.cost.costs(cand)
+        evals += len(cand)
+        h0 = float(cand[int(np.argmin(c)), ROOT_TWIST])
+        # root + torso for the best heading and its twin, then everything
+        coarse = self.sigmas(s.init_noise, 0.1, dofs=ROOT_DOFS + TORSO_DOFS + [N_POSE, N_POSE + 1, N_POSE + 2])
+        coarse[ROOT_TWIST] = 0.4
+        found = []
+        for h in (h0, wrap_angle(h0 + np.pi)):
+            start = self.body.join(pose, T)
+            start[ROOT_TWIST] = h
+            st, cst, ev = self._run(start, coarse, max(s.init_particles // 2, 20), max(s.init_layers // 2, 2), rng)
+            found.append((cst, st))
+            evals += ev
+        found.sort(key=lambda x: x[0])
+        full = self.sigmas(s.init_noise, 0.05)
+        full[ROOT_TWIST] = 0.2
+        best = None
+        for k, (cst0, st) in enumerate(found):
+            if k > 0 and cst0 > 1.15 * found[0][0]:
+                continue
+            st2, cst, ev = self._run(st, full, s.init_particles, s.init_layers, rng)
+            evals += ev
+            if best is None or cst < best[1]:
+                best = (st2, cst)
+        return best[0], best[1], evals
+
+    # ------------------------------------------------------------------ per frame
+    def step(self, frame: str, masks, frames, rng: np.random.Generator, init_state=None) -> FrameResult:
+        """Track one frame (module docstring). ``init_state`` (D,) replaces the hull initialization."""
+        t0 = time.perf_counter()
+        s = self.settings
+        names = [c.name for c in self.cameras]
+        masks, warnings = usable_views(frame, names, masks)
+        views = [n for n, m in zip(names, masks) if m is not None]
+        if not views:
+            warnings.append(f"frame {frame}: no usable view; frame skipped")
+            self.state = None
+            return FrameResult(frame, None, lost=True, warnings=warnings, seconds=time.perf_counter() - t0)
+        if len(views) < len(names):
+            warnings.append(f"frame {frame}: tracking with {len(views)} of {len(names)} views ({', '.join(views)})")
+        if frames is not None:
+            frames = [f if m is not None else None for f, m in zip(frames, masks)]
+        self.cost.set_frame(masks, frames)
+        hull = carve(self.cameras, masks, fine=0.03 if self.state is None else 0.04)
+        if hull.empty:
+            warnings.append(f"frame {frame}: the views' silhouettes do not intersect (visual hull empty)")
+        res = FrameResult(frame, None, views=views, warnings=warnings)
+        evals = 0
+        if init_state is not None:
+            st, cst, ev = self._run(np.asarray(init_state, float), self.sigmas(s.noise, s.translation_sigma_m),
+                                    s.particles, s.layers, rng)
+            res.initialized = True
+            evals += ev
+        elif self.state is None:
+            if hull.empty:
+                res.lost = True
+                res.warnings.append(f"frame {frame}: cannot initialize without a visual hull; frame skipped")
+                res.seconds = time.perf_counter() - t0
+                return res
+            st, cst, ev = self.initialize(hull, rng)
+            res.initialized = True
+            evals += ev
+        else:
+            start = self.state.copy()
+            if not hull.empty and self.hull_centroid is not None:
+                start[N_POSE:N_POSE + 2] += (hull.centroid - self.hull_centroid)[:2]
+            st, cst, ev = self._run(start, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng)
+            evals += ev
+            if self._lost(st, cst, hull):
+                res.lost = True
+                st2, cst2, ev = self.initialize(hull, rng, start_pose=None)
+                evals += ev
+                res.reinitialized = True
+                res.warnings.append(f"frame {frame}: lost track (cost {cst:.3g}); re-initialized from the visual hull")
+                if cst2 < cst:
+                    st, cst = st2, cst2
+        self.state = st
+        if not hull.empty:
+            self.hull_centroid = hull.centroid
+            res.hull_centroid = [float(x) for x in hull.centroid]
+            res.hull_height = hull.height
+        self.recent_costs = (self.recent_costs + [cst])[-s.history:]
+        res.state, res.cost, res.evaluations = st, float(cst), evals
+        res.seconds = time.perf_counter() - t0
+        return res
+
+    def _lost(self, state, cost, hull) -> bool:
+        s = self.settings
+        if len(self.recent_costs) >= 2 and cost > s.jump_factor * float(np.median(self.recent_costs)):
+            return True
+        if not hull.empty:
+            pelvis = self.body.forward(state)[1][0]
+            if np.linalg.norm(pelvis[:2] - hull.centroid[:2]) > s.hull_distance_m:
+                return True
+        return False
+
+    def resume(self, state, hull_centroid, recent_costs, body_scale: float) -> None:
+        """Carry the state of an earlier run (for resuming after an interruption)."""
+        if body_scale != self.body_scale:
+            self.set_body_scale(body_scale)
+        self.state = None if state is None else np.asarray(state, dtype=np.float64)
+        self.hull_centroid = None if hull_centroid is None else np.asarray(hull_centroid, dtype=np.float64)
+        self.recent_costs = list(recent_costs)[-self.settings.history:]
+
+    def release(self) -> None:
+        self.cost.release()
+
+
+def track_frames(tracker: Tracker, frames, seed: int = 0, init_state=None, start_index: int = 0,
+                 progress: Callable[[FrameResult], None] | None = None):
+    """Track an iterable of ``(frame_name, masks, rgb_frames_or_None)``; yields FrameResult.
+
+    Frame ``k`` (counting from ``start_index``) uses ``np.random.default_rng([seed, k])``;
+    ``init_state`` (D,) starts the first frame instead of the hull initialization.
+    """
+    for k, (name, masks, rgb) in enumerate(frames, start=start_index):
+        rng = np.random.default_rng([seed, k])
+        r = tracker.step(name, masks, rgb, rng, init_state=init_state if k == start_index else None)
+        if progress is not None:
+            progress(r)
+        yield r
