@@ -277,7 +277,7 @@ class AnnealedSearch:
         return p
 
     def run(self, costs_fn: CostsFn, start: np.ndarray, rng: np.random.Generator,
-            progress: Callable[[int, int], None] | None = None) -> AnnealResult:
+            progress: Callable[[int, int], None] | None = None, start_costs: np.ndarray | None = None) -> AnnealResult:
         """Minimize ``costs_fn`` starting from a centre (D,) or a particle set (N, D).
 
         Parameters
@@ -289,6 +289,9 @@ class AnnealedSearch:
         rng : np.random.Generator
         progress : callable, optional
             ``progress(layer_done, layers)`` after each layer.
+        start_costs : (N,) float, optional
+            Known costs of a start particle set (e.g. the previous search's ``costs``), so it is
+            not evaluated again (chained searches over different DOF subsets).
         """
         start = np.asarray(start, dtype=np.float64)
         if start.ndim == 1:
@@ -297,8 +300,15 @@ class AnnealedSearch:
             particles = reflect_into(start, self.lower, self.upper)
         else:
             raise ValueError(f"start must be ({self.dim},) or (N, {self.dim}); got {start.shape}")
-        costs = _checked_costs(costs_fn, particles)
-        evaluations = particles.shape[0]
+        if start_costs is not None and start.ndim == 2:
+            costs = np.asarray(start_costs, dtype=np.float64).ravel()
+            if costs.shape != (particles.shape[0],):
+                raise ValueError(f"start_costs must be ({particles.shape[0]},); got {costs.shape}")
+            costs = np.where(np.isnan(costs), np.inf, costs)
+            evaluations = 0
+        else:
+            costs = _checked_costs(costs_fn, particles)
+            evaluations = particles.shape[0]
         i = int(np.argmin(costs))
         best, best_cost = particles[i].copy(), float(costs[i])
         betas, rates, layer_best = [], [], []

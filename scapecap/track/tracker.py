@@ -38,6 +38,12 @@ from scapecap.track.visual_hull import carve, heading_candidates
 ROOT_TWIST = sk.pose_index("root_twist")
 ROOT_DOFS = [sk.pose_index(n) for n in ("root_flex", "root_lat", "root_twist")]
 TORSO_DOFS = [sk.pose_index(n) for n in ("torso_flex", "torso_lat", "torso_twist")]
+TRANSLATION_DOFS = [N_POSE, N_POSE + 1, N_POSE + 2]
+LEG_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("hip", "knee", "ankle")]
+ARM_HEAD_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("shoulder", "elbow", "wrist")
+                 or n.startswith("head_")]
+#: Partitioned search (Deutscher & Reid): DOF groups searched in turn, and their shares of the layers.
+STAGES = ((ROOT_DOFS + TORSO_DOFS + TRANSLATION_DOFS, 0.3), (LEG_DOFS, 0.3), (ARM_HEAD_DOFS, 0.2), (None, 0.2))
 #: Working image width the automatic scale aims for, pixels.
 WORK_WIDTH_PX = 160
 #: A mask whose foreground covers more than this fraction of its image border is "partly outside".
@@ -188,11 +194,37 @@ class Tracker:
         return AnnealedSearch(self.lower, self.upper, scale=np.ones(STATE_DIM), particles=particles, layers=layers,
                               noise=sigma, decay=self.settings.decay, survival=self.settings.survival)
 
-    def _run(self, start, sigma, particles, layers, rng):
-        res = self._search(sigma, particles, layers).run(self.cost.costs, start, rng)
-        best = res.best.copy()
+    def _run(self, start, sigma, particles, layers, rng, staged: bool = True):
+        """Annealed search from a state (D,); partitioned into ``STAGES`` when ``staged``.
+
+        Returns (best state, its cost, evaluations).
+        """
+        if not staged:
+            plan = [(sigma, layers)]
+        else:
+            plan = []
+            for dofs, share in STAGES:
+                sg = sigma.copy()
+                if dofs is not None:
+                    keep = np.zeros(STATE_DIM, bool)
+                    keep[dofs] = True
+                    sg[~keep] = 0.0
+                    sg[TRANSLATION_DOFS] *= 0.5 if dofs is not STAGES[0][0] else 1.0
+                else:
+                    sg = 0.5 * sigma
+                plan.append((sg, max(1, int(round(share * layers)))))
+        particles_set, costs = np.asarray(start, dtype=np.float64), None
+        best, best_cost, evals = None, np.inf, 0
+        for sg, m in plan:
+            if not np.any(sg > 0):
+                continue
+            res = self._search(sg, particles, m).run(self.cost.costs, particles_set, rng, start_costs=costs)
+            evals += res.evaluations
+            if res.best_cost < best_cost:
+                best, best_cost = res.best.copy(), res.best_cost
+            particles_set, costs = res.particles, res.costs
         best[ROOT_TWIST] = wrap_angle(best[ROOT_TWIST])
-        return best, res.best_cost, res.evaluations
+        return best, best_cost, evals
 
     # ------------------------------------------------------------------ initialization
     def set_body_scale(self, factor: float) -> None:
@@ -261,8 +293,17 @@ class Tracker:
         res = FrameResult(frame, None, views=views, warnings=warnings)
         evals = 0
         if init_state is not None:
-            st, cst, ev = self._run(np.asarray(init_state, float), self.sigmas(s.noise, s.translation_sigma_m),
-                                    s.particles, s.layers, rng)
+            start = np.array(init_state, dtype=np.float64)
+            if not np.all(np.isfinite(start[N_POSE:])):
+                if hull.empty:
+                    res.lost = True
+                    res.warnings.append(f"frame {frame}: the start pose has no translation and the visual hull is "
+                                        f"empty; frame skipped")
+                    res.seconds = time.perf_counter() - t0
+                    return res
+                start[N_POSE:] = self.body.translation_for(hull.centroid[:2])
+            st, cst, ev = self._run(start, self.sigmas(2 * s.noise, 2 * s.translation_sigma_m),
+                                    s.particles, 2 * s.layers, rng)
             res.initialized = True
             evals += ev
         elif self.state is None:
@@ -274,6 +315,10 @@ class Tracker:
             st, cst, ev = self.initialize(hull, rng)
             res.initialized = True
             evals += ev
+            st2, cst2, ev = self._run(st, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng)
+            evals += ev
+            if cst2 < cst:
+                st, cst = st2, cst2
         else:
             start = self.state.copy()
             if not hull.empty and self.hull_centroid is not None:

@@ -1,0 +1,238 @@
+"""Track a whole take: read masks (and frames), run the tracker, write the outputs.
+
+The file handling of ``scapecap track-cylinders`` (the CLI only parses options and calls
+:func:`track_take`). Outputs in ``out_dir`` (default ``<take>/track``): ``cylinders.json``
+(see :mod:`scapecap.track.output`), ``overlays/<frame>.jpg``, ``contact_sheet.jpg``.
+
+Resuming: unless ``force``, frames already in an existing ``cylinders.json`` are kept and the
+tracker continues from the last of them (same seed, same numbers as an uninterrupted run).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from scapecap.body import skeleton as sk
+from scapecap.errors import InputError
+from scapecap.io.files import read_image, read_json, read_yaml, write_image
+from scapecap.io.take import Take
+from scapecap.render.cost import ObservedSilhouettes
+from scapecap.render.silhouette import SilhouetteRenderer
+from scapecap.track import output
+from scapecap.track.model import N_POSE, STATE_DIM
+from scapecap.track.tracker import FrameResult, Tracker, TrackSettings, track_frames
+
+CYLINDERS_JSON = "cylinders.json"
+
+
+def read_init_pose(path) -> np.ndarray:
+    """A starting state (P + 3,) from ``pose.yaml``; NaN translation when the file gives none.
+
+    The file holds ``pose``: a list of the 35 angles (radians, ``skeleton.POSE_NAMES`` order) or a
+    mapping ``{angle name: radians}`` (others 0); optional ``translation: [x, y, z]`` (meters, see
+    the skeleton's T); optional ``units: deg`` for angles in degrees.
+    """
+    doc = read_yaml(path)
+    if not isinstance(doc, dict) or "pose" not in doc:
+        raise InputError(f"{path}: expected a mapping with a 'pose' entry")
+    factor = np.pi / 180 if str(doc.get("units", "rad")).lower().startswith("deg") else 1.0
+    pose = np.zeros(N_POSE)
+    p = doc["pose"]
+    if isinstance(p, dict):
+        for name, value in p.items():
+            if name not in sk.POSE_NAMES:
+                raise InputError(f"{path}: unknown pose angle '{name}' (known: {', '.join(sk.POSE_NAMES)})")
+            pose[sk.POSE_NAMES.index(name)] = float(value) * factor
+    else:
+        try:
+            arr = np.asarray(p, dtype=np.float64).ravel()
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: 'pose' must be {N_POSE} numbers or a mapping name -> angle") from None
+        if arr.size != N_POSE:
+            raise InputError(f"{path}: 'pose' has {arr.size} values; expected {N_POSE}")
+        pose = arr * factor
+    T = np.full(3, np.nan)
+    if doc.get("translation") is not None:
+        try:
+            T = np.asarray(doc["translation"], dtype=np.float64).ravel()
+        except (TypeError, ValueError):
+            T = np.zeros(0)
+        if T.size != 3:
+            raise InputError(f"{path}: 'translation' must be 3 numbers (meters)")
+    if not np.all(np.isfinite(pose)):
+        raise InputError(f"{path}: 'pose' contains non-numbers")
+    return np.concatenate([pose, T])
+
+
+def _read_rgb(take: Take, frame: str):
+    out, any_rgb = [], False
+    for cam in take.camera_names:
+        if take.has_rgb(cam) and (take.frame_path(cam, frame) is not None or cam in take._videos):
+            try:
+                out.append(take.read_frame(cam, frame))
+                any_rgb = True
+                continue
+            except InputError:
+                pass
+        out.append(None)
+    return out if any_rgb else None
+
+
+def _load_existing(path: Path, frame_names):
+    if not path.is_file():
+        return {}
+    try:
+        doc = read_json(path)
+    except InputError:
+        return {}
+    if not isinstance(doc, dict) or doc.get("format_version") != output.FORMAT_VERSION:
+        return {}
+    return doc
+
+
+def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings(), seed: int = 0, frames: str | None = None,
+               views: int | None = None, cameras: str | None = None, init_pose=None, force: bool = False,
+               masks_dir=None, overlays: bool = True, backend: str = "auto",
+               progress: Callable[[FrameResult], None] | None = None,
+               warn: Callable[[str], None] | None = None, start: Callable[[int], None] | None = None) -> dict:
+    """Track the cylinder body through a take and write the outputs (module docstring).
+
+    Parameters
+    ----------
+    take_dir : path of the take. out_dir : output folder (default ``<take>/track``).
+    settings : TrackSettings. seed : int. frames : ``--frames`` spec. views, cameras : camera selection.
+    init_pose : path of a pose.yaml (see :func:`read_init_pose`) for the first frame.
+    force : re-track frames already in cylinders.json. masks_dir : default ``<take>/masks``.
+    overlays : write overlays and the contact sheet.
+    progress : called with each FrameResult; warn : called with each warning line;
+    start : called with the number of frames to track.
+
+    Returns
+    -------
+    dict: summary (frames, tracked, skipped, lost, reinitialized, mean precision / recall,
+    seconds per frame, output paths).
+    """
+    warn = warn or (lambda msg: None)
+    take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
+    names = take.select_frames(frames)
+    if not names:
+        raise InputError(f"{take.root}: no frames selected")
+    mroot = Path(masks_dir) if masks_dir else take.root / "masks"
+    if not any((mroot / c).is_dir() for c in take.camera_names):
+        raise InputError(f"{mroot}: no masks for any camera (run `scapecap subtract-background` first)")
+    for c in take.camera_names:
+        if not (mroot / c).is_dir():
+            warn(f"camera {c}: no mask folder {mroot / c}; tracking without this view")
+    out_dir = Path(out_dir) if out_dir else take.root / "track"
+    json_path = out_dir / CYLINDERS_JSON
+    init_state = read_init_pose(init_pose) if init_pose else None
+
+    existing = {} if force else _load_existing(json_path, names)
+    if existing and existing.get("cameras") != take.camera_names:
+        existing = {}
+    done = {r["frame"]: r for r in existing.get("frames", [])} if existing else {}
+
+    tracker = Tracker(take.cameras, settings, backend=backend)
+    records = []
+    report = SilhouetteRenderer(take.cameras, tracker.body.faces, scale=1.0, backend=backend)
+    t0 = time.perf_counter()
+    try:
+        todo = [n for n in names if n not in done or done[n].get("skipped")]
+        if start is not None:
+            start(len(todo))
+        # resume: keep the done frames that come before the first frame to track
+        first = names.index(todo[0]) if todo else len(names)
+        records = [done[n] for n in names[:first]]
+        if records:
+            if existing.get("body", {}).get("scale"):
+                tracker.set_body_scale(float(existing["body"]["scale"]))
+            last = records[-1]
+            state = None if last.get("pose") is None else np.concatenate([last["pose"], last["translation"]])
+            costs = [r["cost"] for r in records if r.get("cost") is not None]
+            tracker.resume(state, last.get("hull_centroid"), costs, tracker.body_scale)
+            init_state = None
+
+        def frame_source():
+            for n in names[first:]:
+                yield n, take.read_masks(n, masks_dir=masks_dir), _read_rgb(take, n)
+
+        sources = {}
+
+        def remember():
+            for n, m, rgb in frame_source():
+                sources[n] = (m, rgb)
+                yield n, m, rgb
+
+        for res in track_frames(tracker, remember(), seed=seed, init_state=init_state, start_index=first):
+            masks, rgb = sources.pop(res.frame)
+            for w in res.warnings:
+                warn(w)
+            pr = None
+            model_masks = None
+            if res.state is not None:
+                usable = [None if (m is None or not np.any(m)) else m for m in masks]
+                obs = ObservedSilhouettes(usable, take.cameras, 1.0)
+                model_masks = report.render(tracker.body.vertices(res.state))
+                pr = obs.precision_recall([model_masks[i] for i in obs.views])
+            records.append(output.frame_record(tracker.body, res, pr))
+            doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
+                                  tracker.body_scale, records)
+            output.write_document(json_path, doc)
+            if overlays:
+                joints_px = None
+                if res.state is not None:
+                    j = tracker.body.joints(res.state)
+                    joints_px = [c.project(j) for c in take.cameras]
+                views_img = output.overlay_views(rgb, None if model_masks is None else list(model_masks), take.cameras,
+                                                 joints_px, masks)
+                title = f"{res.frame}" + (" (skipped)" if res.state is None else f" P {pr['precision']:.2f} R {pr['recall']:.2f}")
+                output.write_overlay(out_dir / "overlays" / f"{res.frame}.jpg",
+                                     output.overlay_image(views_img, take.camera_names, title))
+            if progress is not None:
+                progress(res)
+        # keep any done frames after the tracked range that were not re-tracked
+        tracked = {r["frame"] for r in records}
+        for n in names:
+            if n in done and n not in tracked:
+                records.append(done[n])
+        order = {n: i for i, n in enumerate(take.frame_names)}
+        records.sort(key=lambda r: order.get(r["frame"], 1 << 30))
+        doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
+                              tracker.body_scale, records)
+        output.write_document(json_path, doc)
+        sheet = None
+        if overlays:
+            files = [(r["frame"], out_dir / "overlays" / f"{r['frame']}.jpg") for r in records]
+            files = [(n, p) for n, p in files if p.is_file()]
+            if files:
+                imgs = [read_image(p) for _, p in files]
+                sheet = write_image(out_dir / "contact_sheet.jpg", output.contact_sheet(imgs, [n for n, _ in files]))
+    finally:
+        report.release()
+        tracker.release()
+        take.close()
+    elapsed = time.perf_counter() - t0
+    return summarize(records, json_path, sheet, elapsed, len(todo))
+
+
+def summarize(records, json_path, sheet, elapsed: float, n_tracked: int) -> dict:
+    tracked = [r for r in records if not r.get("skipped")]
+    prec = [r["precision"] for r in tracked if r.get("precision") is not None]
+    rec = [r["recall"] for r in tracked if r.get("recall") is not None]
+    return {
+        "frames": len(records),
+        "tracked": len(tracked),
+        "skipped": sum(1 for r in records if r.get("skipped")),
+        "lost": sum(1 for r in records if r.get("lost")),
+        "reinitialized": sum(1 for r in records if r.get("reinitialized")),
+        "precision": float(np.mean(prec)) if prec else None,
+        "recall": float(np.mean(rec)) if rec else None,
+        "seconds_per_frame": elapsed / n_tracked if n_tracked else 0.0,
+        "json": str(json_path),
+        "contact_sheet": None if sheet is None else str(sheet),
+    }
