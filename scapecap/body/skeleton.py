@@ -566,3 +566,71 @@ def _default_rest():
     v = default_body()
     j, n = rest_joints(v)
     return j, n, rest_ends(v)
+
+
+def fit_joint_regressor(bodies_full, k: int = 256, ridge: float = 1e-5):
+    """Learn joints as fixed linear combinations of body-surface vertices.
+
+    The rig's joints are means of helper vertices (joint cubes) that a body-only mesh (the SCAPE
+    template, 13380 vertices) does not have. For every joint this fits weights over its ``k``
+    nearest body vertices (at the default body's rest), summing to 1 (so the regressor commutes
+    with translations), by ridge-regularized least squares over the given bodies.
+
+    Parameters
+    ----------
+    bodies_full : (N, 19158, 3) float, rest (A-pose) bodies, meters, world frame
+    k : int, support size per joint
+    ridge : float, Tikhonov weight on the weights (in m^2 units of the data term)
+
+    Returns
+    -------
+    pivots : (15, 13380) scipy.sparse.csr_matrix, ``joints_rest = pivots @ body_vertices``
+    named : (15, 13380) scipy.sparse.csr_matrix, ``named_rest = named @ body_vertices``
+    """
+    import scipy.sparse as sp
+
+    from . import assets
+
+    X = np.asarray(bodies_full, dtype=np.float64)
+    if X.ndim != 3 or X.shape[1:] != (assets.N_VERTICES, 3):
+        raise ValueError(f"bodies_full must be (N, {assets.N_VERTICES}, 3); got {X.shape}")
+    J, N = rest_joints(X)
+    targets = np.concatenate([J, N], axis=1)  # (N, 30, 3)
+    ref = _default_rest()
+    ref_pts = np.concatenate([ref[0], ref[1]], axis=0)
+    from .bodies import default_body
+
+    body_ref = default_body()
+    body_ref = body_ref[: assets.N_BODY_VERTICES]
+    nb = assets.N_BODY_VERTICES
+    rows, cols, vals = [], [], []
+    for j in range(targets.shape[1]):
+        d = np.linalg.norm(body_ref - ref_pts[j], axis=1)
+        idx = np.argsort(d)[:k]
+        A = X[:, idx, :].transpose(0, 2, 1).reshape(-1, k)  # (N*3, k)
+        b = targets[:, j, :].reshape(-1)
+        # min |A w - b|^2 + ridge |w|^2  s.t. sum(w) = 1   (KKT system)
+        H = A.T @ A + ridge * np.eye(k)
+        kkt = np.block([[2 * H, np.ones((k, 1))], [np.ones((1, k)), np.zeros((1, 1))]])
+        rhs = np.concatenate([2 * A.T @ b, [1.0]])
+        w = np.linalg.solve(kkt, rhs)[:k]
+        rows.append(np.full(k, j))
+        cols.append(idx)
+        vals.append(w)
+    M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(targets.shape[1], nb))
+    return M[:N_PARTS], M[N_PARTS:]
+
+
+@functools.lru_cache(maxsize=2)
+def joint_regressor(n_bodies: int = 150, seed: int = 0):
+    """:func:`fit_joint_regressor` fitted on ``n_bodies`` random training adults plus the default
+    body (cached; ~15 s; on held-out adults ~1 mm mean and < 5 mm max error).
+
+    Returns ``(pivots, named)``, two (15, 13380) csr matrices (see :func:`fit_joint_regressor`).
+    """
+    from . import bodies
+
+    rng = np.random.default_rng([0x10147, seed])
+    params = [bodies.BodyParams()] + [bodies.sample_adult(rng, "train") for _ in range(n_bodies)]
+    return fit_joint_regressor(bodies.body_vertices(params))
