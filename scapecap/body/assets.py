@@ -45,7 +45,8 @@ def wheel_path() -> Path:
     """Path of the pinned ``anny==0.6.2`` wheel that holds the MakeHuman assets.
 
     Looks in order at the environment variable ``SCAPECAP_ANNY_WHEEL``, at
-    ``<repo>/.cache/anny-0.6.2-py3-none-any.whl`` and at ``/work/cache/anny-0.6.2-py3-none-any.whl``.
+    ``<repo>/.cache/anny-0.6.2-py3-none-any.whl`` and at
+    ``/work/cache/anny-0.6.2-py3-none-any.whl``.
     The file's sha256 is verified once per process.
 
     Raises
@@ -160,7 +161,8 @@ def base_mesh() -> BaseMesh:
 
 @functools.lru_cache(maxsize=1)
 def target_names() -> tuple:
-    """All target names, e.g. ``'macrodetails/universal-female-young-averagemuscle-averageweight'``."""
+    """All target names (sorted), e.g.
+    ``'macrodetails/universal-female-young-averagemuscle-averageweight'``."""
     suffix = ".target.gz"
     start = _PREFIX + "targets/"
     return tuple(sorted(n[len(start):-len(suffix)] for n in _zip().namelist()

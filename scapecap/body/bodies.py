@@ -144,19 +144,19 @@ def target_weights(p: BodyParams) -> dict:
     return out
 
 
-def _offsets_matrix(names: tuple) -> sp.csr_matrix:
+def _offsets_matrix(names: tuple) -> sp.csc_matrix:
     """(19158*3, T) sparse matrix whose column t is target ``names[t]`` flattened (meters)."""
-    rows, cols, vals = [], [], []
-    for t, name in enumerate(names):
-        idx, d = assets.target(name)
-        r = (idx.astype(np.int64)[:, None] * 3 + np.arange(3)).ravel()
-        rows.append(r)
-        cols.append(np.full(r.size, t, dtype=np.int64))
-        vals.append(d.astype(np.float64).ravel())
     if not names:
-        return sp.csr_matrix((assets.N_VERTICES * 3, 0))
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(assets.N_VERTICES * 3, len(names)))
+        return sp.csc_matrix((assets.N_VERTICES * 3, 0))
+    rows, vals, ptr = [], [], [0]
+    for name in names:
+        idx, d = assets.target(name)
+        rows.append((idx.astype(np.int32)[:, None] * 3 + np.arange(3, dtype=np.int32)).ravel())
+        vals.append(d.ravel())
+        ptr.append(ptr[-1] + rows[-1].size)
+    # built column by column (CSC) with no sorting: O(nnz)
+    return sp.csc_matrix((np.concatenate(vals).astype(np.float64), np.concatenate(rows),
+                          np.asarray(ptr)), shape=(assets.N_VERTICES * 3, len(names)))
 
 
 def body_vertices(params, on_floor: bool = True) -> np.ndarray:

@@ -467,7 +467,10 @@ def vertex_parts() -> np.ndarray:
 
 
 def face_parts() -> np.ndarray:
-    """Part label of every body triangle: (26756,) int64 (largest weight summed over its corners)."""
+    """Part label of every body triangle: (26756,) int64.
+
+    The part with the largest weight summed over the triangle's three corners.
+    """
     from . import assets
 
     faces = assets.base_mesh().body_faces
