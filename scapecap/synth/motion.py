@@ -20,9 +20,9 @@ MOTIONS = ("walk", "poses", "stand")
 #: Default frame rate of a synthesized take, frames per second.
 FPS = 25.0
 #: Radius of the circle a long walk follows around the studio centre, meters.
-WALK_RADIUS_M = 1.0
+WALK_RADIUS_M = 0.7
 #: A walk no longer than this goes along a straight line through the centre, meters.
-STRAIGHT_WALK_M = 1.6
+STRAIGHT_WALK_M = 1.4
 
 
 @dataclass(frozen=True)
@@ -54,10 +54,14 @@ def heading_to_twist(heading):
     return _wrap(np.asarray(heading) + math.pi / 2)
 
 
-def arms_down_abd() -> float:
-    """Shoulder abduction (radians) that lets the arms hang slightly away from the body."""
+def arms_down_abd(tpose: np.ndarray | None = None) -> float:
+    """Shoulder abduction (radians) that lets the arms hang slightly away from the body.
+
+    tpose : (P,) the body's T-pose angles (``skeleton.tpose_angles``); default: the default body's.
+    """
     idx = skeleton.pose_index("l_shoulder_abd")
-    t_abd = float(skeleton.tpose_angles()[idx])  # A-pose -> horizontal arms
+    tpose = skeleton.tpose_angles() if tpose is None else np.asarray(tpose)
+    t_abd = float(tpose[idx])  # A-pose -> horizontal arms
     lo = skeleton.pose_limits()[idx, 0]
     return float(max(t_abd - math.pi / 2 + 0.22, lo + 0.02))
 
@@ -81,7 +85,7 @@ def _clip(poses):
     return np.clip(poses, lim[:, 0] + 1e-6, lim[:, 1] - 1e-6)
 
 
-def walk(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
+def walk(n_frames: int, rng: np.random.Generator, fps: float = FPS, tpose=None) -> Motion:
     """A walking cycle with arm swing, along a straight line (short takes) or a circle.
 
     Stride period 1.0-1.2 s, speed 1.0-1.3 m/s; hip, knee and ankle flexion follow the usual
@@ -121,12 +125,12 @@ def walk(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
         p[f"{side}_ankle_flex"] = 0.05 - 0.3 * _bump(ph, -0.9, 0.4) + 0.1 * _bump(ph, 0.3, 0.5)
         # the arm swings against the leg of its own side
         p[f"{side}_shoulder_flex"] = -rng.uniform(0.3, 0.4) * np.sin(ph)
-        p[f"{side}_shoulder_abd"] = arms_down_abd()
+        p[f"{side}_shoulder_abd"] = arms_down_abd(tpose)
         p[f"{side}_elbow_flex"] = 0.3 + 0.35 * np.maximum(0.0, -np.sin(ph))
     return Motion(_clip(p.a), xy, t)
 
 
-def poses(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
+def poses(n_frames: int, rng: np.random.Generator, fps: float = FPS, tpose=None) -> Motion:
     """Diverse static poses within the joint limits, one per frame, at random spots and headings.
 
     Each angle is drawn around a standing neutral (arms hanging) with a spread of 35 % of its
@@ -135,7 +139,7 @@ def poses(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
     lim = skeleton.pose_limits()
     neutral = np.zeros(skeleton.N_POSE)
     for side in "lr":
-        neutral[skeleton.pose_index(f"{side}_shoulder_abd")] = arms_down_abd()
+        neutral[skeleton.pose_index(f"{side}_shoulder_abd")] = arms_down_abd(tpose)
         neutral[skeleton.pose_index(f"{side}_elbow_flex")] = 0.4
         neutral[skeleton.pose_index(f"{side}_knee_flex")] = 0.2
         neutral[skeleton.pose_index(f"{side}_hip_flex")] = 0.1
@@ -150,7 +154,7 @@ def poses(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
     return Motion(_clip(out), xy, np.arange(n_frames) / fps)
 
 
-def stand(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
+def stand(n_frames: int, rng: np.random.Generator, fps: float = FPS, tpose=None) -> Motion:
     """Near-static standing: a relaxed stance with slow sway (about 1 cm, 1-2 degrees)."""
     t = np.arange(n_frames) / fps
     p = _Pose(n_frames)
@@ -162,7 +166,7 @@ def stand(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
     p["head_flex"] = 0.05 + 0.03 * np.sin(w2 * t + ph1)
     p["head_twist"] = 0.05 * np.sin(w1 * t + ph2)
     for side in "lr":
-        p[f"{side}_shoulder_abd"] = arms_down_abd() + 0.03 * np.sin(w1 * t)
+        p[f"{side}_shoulder_abd"] = arms_down_abd(tpose) + 0.03 * np.sin(w1 * t)
         p[f"{side}_shoulder_flex"] = 0.05
         p[f"{side}_elbow_flex"] = 0.15
         p[f"{side}_hip_abd"] = 0.05
@@ -172,10 +176,13 @@ def stand(n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
     return Motion(_clip(p.a), xy, t)
 
 
-def make_motion(kind: str, n_frames: int, rng: np.random.Generator, fps: float = FPS) -> Motion:
-    """The motion named ``kind`` (one of ``MOTIONS``) with ``n_frames`` >= 1 frames."""
+def make_motion(kind: str, n_frames: int, rng: np.random.Generator, fps: float = FPS, tpose=None) -> Motion:
+    """The motion named ``kind`` (one of ``MOTIONS``) with ``n_frames`` >= 1 frames.
+
+    ``tpose`` : (P,) the subject's T-pose angles (sets how far the arms hang); default: the default body's.
+    """
     if kind not in MOTIONS:
         raise ValueError(f"motion must be one of {', '.join(MOTIONS)}; got {kind!r}")
     if int(n_frames) < 1:
         raise ValueError(f"n_frames must be >= 1; got {n_frames}")
-    return {"walk": walk, "poses": poses, "stand": stand}[kind](int(n_frames), rng, fps)
+    return {"walk": walk, "poses": poses, "stand": stand}[kind](int(n_frames), rng, fps, tpose)

@@ -272,12 +272,12 @@ class StudioRenderer:
         return out[..., :3], out[..., 3] / 255.0
 
 
-def expose(rgb: np.ndarray, gain: float, noise_rng: np.random.Generator, sigma_luma: float = 2.0, sigma_chroma: float = 0.6) -> np.ndarray:
+def expose(rgb: np.ndarray, gain: float, noise_rng: np.random.Generator, sigma_luma: float = 2.0, sigma_chroma: float = 0.0) -> np.ndarray:
     """Exposure gain and sensor noise, then 8-bit quantization.
 
     rgb : (H, W, 3) float32 in [0, 255] -> (H, W, 3) uint8. The noise is Gaussian, mostly common
-    to the three channels (``sigma_luma`` DN, as demosaicing correlates it) plus independent
-    ``sigma_chroma`` DN per channel: about 2.1 DN per channel in total.
+    to the three channels (``sigma_luma`` DN; demosaicing correlates it, and it keeps the PNGs small) plus independent
+    ``sigma_chroma`` DN per channel (default none).
     """
     h, w = rgb.shape[:2]
     noise = sigma_luma * noise_rng.standard_normal((h, w, 1), dtype=np.float32)

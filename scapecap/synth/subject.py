@@ -55,10 +55,23 @@ class Subject:
         return v, j
 
 
-def make_subject(rng: np.random.Generator) -> Subject:
-    """A random adult body that is not in the SCAPE training set (``sample_adult(kind='heldout')``)."""
-    params = bodies.sample_adult(rng, kind="heldout")
-    allv = bodies.body_vertices(params)
+#: Standing heights (meters) a synthetic subject is drawn within (redrawn otherwise).
+HEIGHT_RANGE_M = (1.5, 1.95)
+
+
+def make_subject(rng: np.random.Generator, height_range_m=HEIGHT_RANGE_M, candidates: int = 6) -> Subject:
+    """A random adult body that is not in the SCAPE training set (``sample_adult(kind='heldout')``).
+
+    ``candidates`` bodies are drawn at once; the first whose rest height lies in
+    ``height_range_m`` is kept (else the one closest to the range), so that takes show typical
+    adult studio subjects.
+    """
+    params_list = [bodies.sample_adult(rng, kind="heldout") for _ in range(int(candidates))]
+    allvs = bodies.body_vertices(params_list)  # (N, 19158, 3)
+    h = allvs[:, : assets.N_BODY_VERTICES, 2].max(axis=1)
+    miss = np.maximum(height_range_m[0] - h, 0) + np.maximum(h - height_range_m[1], 0)
+    k = int(np.flatnonzero(miss == 0)[0]) if np.any(miss == 0) else int(np.argmin(miss))
+    params, allv = params_list[k], allvs[k]
     joints, named = skeleton.rest_joints(allv)
     n = assets.N_BODY_VERTICES
     return Subject(

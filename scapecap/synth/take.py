@@ -160,6 +160,7 @@ def synthesize_take(
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix="." + out_dir.name + ".", suffix=".tmp", dir=out_dir.parent))
+    tmp.chmod(0o755)
     try:
         cameras = rig.studio_ring(n_cameras, rngs["rig"], size_wh)
         write_calibration(
@@ -193,7 +194,45 @@ def _replace_dir(tmp: Path, out_dir: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+class _Writer:
+    """Encode PNGs and write files on worker threads (zlib level 9 dominates the run time).
+
+    ``png(path, image)`` queues an image; ``close()`` waits and re-raises the first error.
+    """
+
+    def __init__(self, workers: int = 2):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(max_workers=workers)
+        self._jobs = []
+
+    def png(self, path, image):
+        image = np.ascontiguousarray(image)
+        self._jobs.append(self._pool.submit(lambda: atomic_write_bytes(path, png_bytes(image))))
+        if len(self._jobs) > 64:
+            self._drain(32)
+
+    def _drain(self, keep=0):
+        while len(self._jobs) > keep:
+            self._jobs.pop(0).result()
+
+    def close(self):
+        try:
+            self._drain()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _render_take(root: Path, cameras, n_frames, motion, fps, plates, rngs, tick) -> dict:
+    writer = _Writer()
+    try:
+        out = _render_take_frames(root, cameras, n_frames, motion, fps, plates, rngs, tick, writer)
+    finally:
+        writer.close()
+    return out
+
+
+def _render_take_frames(root, cameras, n_frames, motion, fps, plates, rngs, tick, writer) -> dict:
     from scapecap.body import skeleton
 
     subject = make_subject(rngs["subject"])
@@ -203,7 +242,7 @@ def _render_take(root: Path, cameras, n_frames, motion, fps, plates, rngs, tick)
     light = scene.make_light(rngs["light"])
     warps = [rig.distortion_warp(c) for c in cameras]
     renderer = StudioRenderer(room, light, warps)
-    mo = motion_mod.make_motion(motion, n_frames, rngs["motion"], fps)
+    mo = motion_mod.make_motion(motion, n_frames, rngs["motion"], fps, tpose=subject.tpose)
 
     # clean plates: the room without the person and without the shadow
     for ci, cam in enumerate(cameras):
@@ -211,7 +250,7 @@ def _render_take(root: Path, cameras, n_frames, motion, fps, plates, rngs, tick)
         for k in range(plates):
             img = expose(rgb, 1.0, rngs["plates"])[..., ::-1]
             path = root / "background" / (f"{cam.name}.png" if plates == 1 else f"{cam.name}/{k:03d}.png")
-            atomic_write_bytes(path, png_bytes(img))
+            writer.png(path, img)
             tick("plates", 1)
 
     poses, translations, joints = [], [], []
@@ -230,8 +269,8 @@ def _render_take(root: Path, cameras, n_frames, motion, fps, plates, rngs, tick)
             gain = 1.0 + rngs["frames"].uniform(-FLICKER, FLICKER)
             img = expose(rgb, gain, rngs["frames"])[..., ::-1]
             mask = np.where(cover >= 0.5, 255, 0).astype(np.uint8)
-            atomic_write_bytes(root / "frames" / cam.name / f"{name}.png", png_bytes(img))
-            atomic_write_bytes(root / "truth" / "masks" / cam.name / f"{name}.png", png_bytes(mask))
+            writer.png(root / "frames" / cam.name / f"{name}.png", img)
+            writer.png(root / "truth" / "masks" / cam.name / f"{name}.png", mask)
             tick("frames", 1)
         atomic_write_bytes(root / "truth" / "meshes" / f"{name}.ply", ply_bytes(verts, subject.faces))
         poses.append(pose)
