@@ -37,6 +37,8 @@ EDGE_BAND_PX = 4
 #: Default weights of the edge and interpenetration terms.
 EDGE_WEIGHT = 0.2
 PENETRATION_WEIGHT = 3.0
+#: Decimals the total cost is rounded to (reproducibility, see TrackCost.costs).
+COST_DECIMALS = 7
 
 
 def penetration_pairs(body: CylinderBody):
@@ -210,7 +212,9 @@ class TrackCost:
     def costs(self, states) -> np.ndarray:
         """(N,) total cost of states (N, D)."""
         sil, edge, pen = self.terms(states)
-        return sil + self.edge_weight * edge + self.penetration_weight * pen
+        # rounded: numpy's SIMD sums in the silhouette cost can differ in the last bits from run to
+        # run (buffer alignment); rounding keeps the search reproducible for a seed
+        return np.round(sil + self.edge_weight * edge + self.penetration_weight * pen, COST_DECIMALS)
 
     def precision_recall(self, state) -> dict:
         """Silhouette precision / recall of one state at the working scale (see ObservedSilhouettes)."""

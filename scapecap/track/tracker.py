@@ -43,7 +43,10 @@ LEG_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("hip",
 ARM_HEAD_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("shoulder", "elbow", "wrist")
                  or n.startswith("head_")]
 #: Partitioned search (Deutscher & Reid): DOF groups searched in turn, and their shares of the layers.
-STAGES = ((ROOT_DOFS + TORSO_DOFS + TRANSLATION_DOFS, 0.3), (LEG_DOFS, 0.3), (ARM_HEAD_DOFS, 0.2), (None, 0.2))
+STAGES = ((ROOT_DOFS + TORSO_DOFS + TRANSLATION_DOFS, 0.25),
+          ([i for i in LEG_DOFS if sk.POSE_NAMES[i].startswith("l_")], 0.15),
+          ([i for i in LEG_DOFS if sk.POSE_NAMES[i].startswith("r_")], 0.15),
+          (ARM_HEAD_DOFS, 0.2), (None, 0.25))
 #: Working image width the automatic scale aims for, pixels.
 WORK_WIDTH_PX = 160
 #: A mask whose foreground covers more than this fraction of its image border is "partly outside".
@@ -211,7 +214,7 @@ class Tracker:
                     sg[~keep] = 0.0
                     sg[TRANSLATION_DOFS] *= 0.5 if dofs is not STAGES[0][0] else 1.0
                 else:
-                    sg = 0.5 * sigma
+                    sg = 0.35 * sigma
                 plan.append((sg, max(1, int(round(share * layers)))))
         particles_set, costs = np.asarray(start, dtype=np.float64), None
         best, best_cost, evals = None, np.inf, 0
@@ -262,8 +265,6 @@ class Tracker:
         full[ROOT_TWIST] = 0.2
         best = None
         for k, (cst0, st) in enumerate(found):
-            if k > 0 and cst0 > 1.15 * found[0][0]:
-                continue
             st2, cst, ev = self._run(st, full, s.init_particles, s.init_layers, rng)
             evals += ev
             if best is None or cst < best[1]:

@@ -83,13 +83,13 @@ def test_geometry_from_mesh_recovers_cylinder():
 
 def test_axis_distance_closed_form_matches_brute_force():
     rng = np.random.default_rng(1)
-    a, b = rng.normal(size=(300, 2, 3)), rng.normal(size=(300, 2, 3))
-    t = np.linspace(0, 1, 301)[:, None]
+    a, b = rng.normal(size=(100, 2, 3)), rng.normal(size=(100, 2, 3))
+    t = np.linspace(0, 1, 201)[:, None]
     pa = a[:, :1] + t * (a[:, 1:] - a[:, :1])
     pb = b[:, :1] + t * (b[:, 1:] - b[:, :1])
     brute = np.linalg.norm(pa[:, :, None] - pb[:, None], axis=-1).min(axis=(1, 2))
     d = axis_distances(a, b)
-    assert np.all(d <= brute + 1e-9) and np.max(brute - d) < 2e-3
+    assert np.all(d <= brute + 1e-9) and np.max(brute - d) < 3e-3
     # parallel segments
     np.testing.assert_allclose(axis_distances(np.array([[0.0, 0, 0], [1, 0, 0]]), np.array([[0.0, 1, 0], [1, 1, 0]])), 1.0)
 

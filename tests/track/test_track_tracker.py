@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+
+from scapecap.body import skeleton as sk
+from scapecap.track.model import CylinderBody
+from scapecap.track.synthetic import render_masks, ring_cameras, walking_states
+from scapecap.track.tracker import Tracker, TrackSettings, track_frames, usable_views, wrap_angle
+
+FAST = TrackSettings(particles=80, layers=6, init_particles=120, init_layers=8, scale_to_subject=False)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    body = CylinderBody.default()
+    cams = ring_cameras(4, (160, 120))
+    truth = walking_states(body, 3)
+    masks = render_masks(body, cams, truth)
+    return body, cams, truth, masks
+
+
+def _track(setup, settings=FAST, seed=0, init_state=None, frames=3):
+    body, cams, truth, masks = setup
+    tr = Tracker(cams, settings, body=body, undistort=False)
+    try:
+        out = list(track_frames(tr, [(f"{k:06d}", list(masks[k]), None) for k in range(frames)], seed=seed,
+                                init_state=init_state))
+    finally:
+        tr.release()
+    return out
+
+
+def _joint_error(body, truth, state):
+    return float(np.linalg.norm(body.joints(truth) - body.joints(state), axis=1).mean())
+
+
+def test_automatic_initialization_and_tracking_recover_the_pose(setup):
+    body, cams, truth, masks = setup
+    res = _track(setup)
+    assert [r.frame for r in res] == ["000000", "000001", "000002"]
+    assert res[0].initialized and not any(r.lost for r in res)
+    errs = [_joint_error(body, truth[k], r.state) for k, r in enumerate(res)]
+    assert np.mean(errs) < 0.075, errs
+    assert errs[-1] < 0.08, errs
+    assert abs(wrap_angle(res[-1].state[sk.pose_index("root_twist")] - truth[0, 2])) < 0.35
+    assert all(r.evaluations > 0 and np.isfinite(r.cost) for r in res)
+
+
+def test_start_pose_given(setup):
+    body, cams, truth, masks = setup
+    start = truth[0].copy()
+    start[:sk.N_POSE] += np.random.default_rng(5).normal(0, 0.05, sk.N_POSE)
+    start[-3:] = np.nan  # translation from the visual hull
+    res = _track(setup, init_state=start, frames=1)
+    assert res[0].initialized
+    assert _joint_error(body, truth[0], res[0].state) < 0.05
+
+
+def test_same_seed_same_result(setup):
+    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, headings=4, scale_to_subject=False)
+    a = _track(setup, small, seed=3, frames=2)
+    b = _track(setup, small, seed=3, frames=2)
+    c = _track(setup, small, seed=4, frames=2)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.state, y.state)
+    assert not np.array_equal(a[1].state, c[1].state)
+
+
+def test_missing_views_are_reported_and_skipped(setup):
+    body, cams, truth, masks = setup
+    m = list(masks[0])
+    m[1] = None
+    m[2] = np.zeros_like(m[2])
+    m[3] = m[3].copy()
+    m[3][:, :3] = True  # touching the border
+    kept, warnings = usable_views("000007", [c.name for c in cams], m)
+    assert kept[1] is None and kept[2] is None and kept[3] is not None
+    assert any("frame 000007: camera cam1: mask missing" in w for w in warnings)
+    assert any("frame 000007: camera cam2: empty mask" in w for w in warnings)
+    assert any("camera cam3" in w and "partly outside" in w for w in warnings)
+    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, headings=4, scale_to_subject=False)
+    tr = Tracker(cams, small, body=body, undistort=False)
+    try:
+        r = tr.step("000000", [None] * 4, None, np.random.default_rng(0))
+        assert r.state is None and r.lost and any("no usable view" in w for w in r.warnings)
+        r = tr.step("000001", [masks[0][0], None, masks[0][2], None], None, np.random.default_rng(0))
+        assert r.state is not None and r.views == ["cam0", "cam2"]
+        assert any("tracking with 2 of 4 views (cam0, cam2)" in w for w in r.warnings)
+    finally:
+        tr.release()
