@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import click
 from tqdm import tqdm
 
@@ -15,9 +17,9 @@ from scapecap.track.tracker import TrackSettings
 @click.option("--cameras", default=None, help="Use these cameras, comma-separated, in this order.")
 @click.option("--frames", default=None, help="Frames: names or indices 'a,b', ranges 'i:j[:step]', or 'all'.")
 @click.option("--particles", type=click.IntRange(min=2), default=TrackSettings.particles, show_default=True,
-              help="Particles per annealing layer.")
+              help="Particles per annealing layer (twice as many for an initialization).")
 @click.option("--layers", type=click.IntRange(min=1), default=TrackSettings.layers, show_default=True,
-              help="Annealing layers per frame.")
+              help="Annealing layers per frame (4 more for an initialization).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same result).")
 @click.option("--init", "init_pose", type=click.Path(dir_okay=False, exists=True, path_type=str), default=None,
               help="pose.yaml with the first frame's pose (instead of the automatic initialization).")
@@ -39,8 +41,8 @@ def command(take, views, cameras, frames, particles, layers, seed, init_pose, sc
     """
     from scapecap.track.run import track_take
 
-    settings = TrackSettings(particles=particles, layers=layers, scale=scale,
-                             init_particles=max(particles, TrackSettings.init_particles))
+    settings = TrackSettings(particles=particles, layers=layers, scale=scale, init_particles=2 * particles,
+                             init_layers=layers + 4)
     bar = None
 
     def start(n):
@@ -53,7 +55,7 @@ def command(take, views, cameras, frames, particles, layers, seed, init_pose, sc
             bar.set_postfix(cost=f"{res.cost:.3g}")
 
     def warn(msg):
-        tqdm.write(f"warning: {msg}", file=click.get_text_stream("stderr"))
+        tqdm.write(f"warning: {msg}", file=sys.stderr)
 
     try:
         summary = track_take(take, out_dir, settings, seed=seed, frames=frames, views=views, cameras=cameras,

@@ -72,8 +72,8 @@ class TrackSettings:
 
     particles: int = 150
     layers: int = 8
-    init_particles: int = 200
-    init_layers: int = 10
+    init_particles: int = 300
+    init_layers: int = 12
     noise: float = 0.06
     init_noise: float = 0.2
     max_sigma: float = 0.3
