@@ -70,6 +70,12 @@ class CylinderBody:
         return CylinderBody(self.geometry.scaled(factor, o), o + factor * (self.joints_rest - o),
                             o + factor * (self.named_rest - o), self.sides)
 
+    def widened(self, factor: float) -> "CylinderBody":
+        """The body with every cone's radii multiplied by ``factor`` (lengths and joints unchanged)."""
+        g = self.geometry
+        return CylinderBody(CylinderGeometry(g.names, g.a, g.b, factor * g.radii, g.e1), self.joints_rest,
+                            self.named_rest, self.sides)
+
     # ------------------------------------------------------------------ state
     @property
     def faces(self) -> np.ndarray:
@@ -163,11 +169,15 @@ def _scape_mean():
 
 
 def _from_scape(model):
-    beta = np.zeros(getattr(model, "n_shape", getattr(model, "n_betas", 0)))
-    verts = np.asarray(model.mesh(beta, np.zeros(N_POSE), np.zeros(3)))
+    beta = np.zeros(int(model.n_betas))
+    verts = np.asarray(model.tpose(beta), dtype=np.float64)
     labels = np.asarray(model.part_labels)
-    joints = np.asarray(model.rest_joints(beta))
-    named = np.asarray(model.joints(beta, np.zeros(N_POSE), np.zeros(3)))
+    rows = np.asarray(model.rest_joints(beta), dtype=np.float64).reshape(-1, 3)
+    joints = rows[: sk.N_PARTS]
+    if rows.shape[0] >= 2 * sk.N_PARTS:
+        named = rows[sk.N_PARTS: 2 * sk.N_PARTS]
+    else:
+        named = np.asarray(model.joints(beta, np.zeros(N_POSE), np.zeros(3)), dtype=np.float64)
     if joints.shape != (sk.N_PARTS, 3) or named.shape != (sk.N_PARTS, 3) or labels.shape != (len(verts),):
         raise ValueError("unexpected SCAPE model shapes")
     return verts, labels, joints, named

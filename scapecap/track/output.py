@@ -5,7 +5,7 @@
     format_version: 1
     kind: cylinder_track
     take, cameras (names, calibration order), seed, settings {...}
-    body: {scale, height_m, joints_rest, named_rest}    # the (scaled) cylinder body's skeleton
+    body: {scale, width, height_m, joints_rest, named_rest}  # the cylinder body fitted to the subject
     pose_names: [35 names]  joint_names: [15 names]
     frames: [ {frame, pose (35, radians), translation (3, meters), joints {name: [x, y, z]},
                cost, precision, recall, views [camera names used], initialized, reinitialized,
@@ -56,7 +56,8 @@ def frame_record(body, result, precision_recall=None) -> dict:
     return rec
 
 
-def document(take_name: str, camera_names, seed: int, settings: dict, body, body_scale: float, frames: list) -> dict:
+def document(take_name: str, camera_names, seed: int, settings: dict, body, body_scale: float, frames: list,
+             body_width: float = 1.0) -> dict:
     """The whole cylinders.json document (module docstring)."""
     return {
         "format_version": FORMAT_VERSION,
@@ -65,7 +66,7 @@ def document(take_name: str, camera_names, seed: int, settings: dict, body, body
         "cameras": list(camera_names),
         "seed": int(seed),
         "settings": settings,
-        "body": {"scale": float(body_scale), "height_m": body.height, "joints_rest": body.joints_rest.tolist(),
+        "body": {"scale": float(body_scale), "width": float(body_width), "height_m": body.height, "joints_rest": body.joints_rest.tolist(),
                  "named_rest": body.named_rest.tolist()},
         "pose_names": list(sk.POSE_NAMES),
         "joint_names": list(sk.JOINT_NAMES),
@@ -103,7 +104,8 @@ def overlay_views(images, model_masks, cameras, joints_px=None, observed=None):
         if joints_px is not None:
             for u, v in np.asarray(joints_px[k]):
                 if np.isfinite(u) and np.isfinite(v):
-                    cv2.circle(img, (int(round(u)), int(round(v))), 3, JOINT_COLOR, -1, cv2.LINE_AA)
+                    cv2.circle(img, (int(round(u)), int(round(v))), max(1, cam.width // 200), JOINT_COLOR, -1,
+                               cv2.LINE_AA)
         out.append(img)
     return out
 

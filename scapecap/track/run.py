@@ -149,12 +149,11 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         first = names.index(todo[0]) if todo else len(names)
         records = [done[n] for n in names[:first]]
         if records:
-            if existing.get("body", {}).get("scale"):
-                tracker.set_body_scale(float(existing["body"]["scale"]))
             last = records[-1]
             state = None if last.get("pose") is None else np.concatenate([last["pose"], last["translation"]])
             costs = [r["cost"] for r in records if r.get("cost") is not None]
-            tracker.resume(state, last.get("hull_centroid"), costs, tracker.body_scale)
+            b = existing.get("body", {})
+            tracker.resume(state, last.get("hull_centroid"), costs, float(b.get("scale", 1.0)), float(b.get("width", 1.0)))
             init_state = None
 
         def frame_source():
@@ -181,7 +180,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
                 pr = obs.precision_recall([model_masks[i] for i in obs.views])
             records.append(output.frame_record(tracker.body, res, pr))
             doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
-                                  tracker.body_scale, records)
+                                  tracker.body_scale, records, tracker.body_width)
             output.write_document(json_path, doc)
             if overlays:
                 joints_px = None
@@ -203,7 +202,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         order = {n: i for i, n in enumerate(take.frame_names)}
         records.sort(key=lambda r: order.get(r["frame"], 1 << 30))
         doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
-                              tracker.body_scale, records)
+                              tracker.body_scale, records, tracker.body_width)
         output.write_document(json_path, doc)
         sheet = None
         if overlays:

@@ -4,7 +4,8 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
 
 1. carve the visual hull of the masks (:mod:`scapecap.track.visual_hull`);
 2. without a previous state (first frame, after a skipped frame, or on a lost track):
-   *initialize* -- scale the cylinder body to the hull's height (first time only), put the pelvis
+   *initialize* -- scale the cylinder body to the hull's height (first time only; after the
+   search below, scale and radius factor are refined on a small grid by the cost), put the pelvis
    above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
    thin-axis pair) with the rest pose, then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and from its front/back twin, then of all angles;
@@ -47,6 +48,9 @@ STAGES = ((ROOT_DOFS + TORSO_DOFS + TRANSLATION_DOFS, 0.25),
           ([i for i in LEG_DOFS if sk.POSE_NAMES[i].startswith("l_")], 0.15),
           ([i for i in LEG_DOFS if sk.POSE_NAMES[i].startswith("r_")], 0.15),
           (ARM_HEAD_DOFS, 0.2), (None, 0.25))
+#: Relative body scales and radius factors tried after the first initialization.
+SIZE_GRID = (0.94, 0.96, 0.98, 1.0, 1.02, 1.04)
+WIDTH_GRID = (0.8, 0.85, 0.9, 0.95, 1.0, 1.05)
 #: Working image width the automatic scale aims for, pixels.
 WORK_WIDTH_PX = 160
 #: A mask whose foreground covers more than this fraction of its image border is "partly outside".
@@ -162,6 +166,7 @@ class Tracker:
         self.base_body = body if body is not None else CylinderBody.default()
         self.body = self.base_body
         self.body_scale = 1.0
+        self.body_width = 1.0
         scale = settings.scale
         if scale is None:
             scale = min(1.0, WORK_WIDTH_PX / max(c.width for c in self.cameras))
@@ -175,6 +180,7 @@ class Tracker:
         self.angle_range = rng_[:N_POSE]
         self.frozen = np.array([n in FROZEN_DOFS for n in sk.POSE_NAMES] + [False] * 3)
         # carried state
+        self.sized = False
         self.state = None
         self.hull_centroid = None
         self.recent_costs: list = []
@@ -230,15 +236,33 @@ class Tracker:
         return best, best_cost, evals
 
     # ------------------------------------------------------------------ initialization
-    def set_body_scale(self, factor: float) -> None:
+    def set_body_scale(self, factor: float, width: float | None = None) -> None:
+        """Scale the cylinder body to the subject: ``factor`` on everything, ``width`` on the radii."""
         self.body_scale = float(factor)
-        self.body = self.base_body.scaled(factor) if factor != 1.0 else self.base_body
+        if width is not None:
+            self.body_width = float(width)
+        body = self.base_body.scaled(factor) if factor != 1.0 else self.base_body
+        self.body = body.widened(self.body_width) if self.body_width != 1.0 else body
         self.cost.set_body(self.body)
+
+    def fit_body_size(self, state) -> float:
+        """Choose body scale and width on a grid around the current ones (best cost of ``state``)."""
+        base_s, base_w = self.body_scale, self.body_width
+        best = (np.inf, base_s, base_w)
+        for f in SIZE_GRID:
+            for w in WIDTH_GRID:
+                self.set_body_scale(base_s * f, w)
+                c = float(self.cost.costs(state[None])[0])
+                if c < best[0]:
+                    best = (c, base_s * f, w)
+        self.set_body_scale(best[1], best[2])
+        return best[0]
 
     def initialize(self, hull, rng, start_pose=None):
         """Broad search from the visual hull (module docstring, step 2). Returns (state, cost, evaluations)."""
         s = self.settings
-        if s.scale_to_subject and self.state is None and self.body_scale == 1.0 and not hull.empty:
+        fit_size = s.scale_to_subject and not self.sized and not hull.empty
+        if fit_size:
             self.set_body_scale(float(np.clip(hull.height / self.base_body.height, 0.8, 1.25)))
         pose = np.zeros(N_POSE) if start_pose is None else np.array(start_pose, dtype=np.float64)
         T = self.body.translation_for(hull.centroid[:2])
@@ -269,6 +293,11 @@ class Tracker:
             evals += ev
             if best is None or cst < best[1]:
                 best = (st2, cst)
+        if fit_size:
+            self.sized = True
+            cst = self.fit_body_size(best[0])
+            evals += len(SIZE_GRID) * len(WIDTH_GRID)
+            best = (best[0], cst)
         return best[0], best[1], evals
 
     # ------------------------------------------------------------------ per frame
@@ -354,10 +383,10 @@ class Tracker:
                 return True
         return False
 
-    def resume(self, state, hull_centroid, recent_costs, body_scale: float) -> None:
+    def resume(self, state, hull_centroid, recent_costs, body_scale: float, body_width: float = 1.0) -> None:
         """Carry the state of an earlier run (for resuming after an interruption)."""
-        if body_scale != self.body_scale:
-            self.set_body_scale(body_scale)
+        self.set_body_scale(body_scale, body_width)
+        self.sized = True
         self.state = None if state is None else np.asarray(state, dtype=np.float64)
         self.hull_centroid = None if hull_centroid is None else np.asarray(hull_centroid, dtype=np.float64)
         self.recent_costs = list(recent_costs)[-self.settings.history:]
