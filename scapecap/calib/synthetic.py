@@ -78,8 +78,9 @@ def random_board_poses(rng: np.random.Generator, n: int, floor_first: bool = Tru
         Board centres lie within ``radius_m`` of the z axis, at heights in ``height_m`` (meters).
     cameras : list of Camera, optional
         Aim the held boards at the cameras in turn: alternately at one camera and at the
-        midpoint of two neighbouring cameras (so that views are shared), turned away from
-        that direction by an angle drawn from ``oblique_deg`` (oblique views fix the focal length).
+        midpoint of two neighbouring cameras (so that views are shared, turned up to 15 degrees);
+        boards aimed at one camera are turned away from it by an angle drawn from ``oblique_deg``
+        (oblique views fix the focal length).
 
     Returns
     -------
@@ -96,11 +97,13 @@ def random_board_poses(rng: np.random.Generator, n: int, floor_first: bool = Tru
         if cameras:
             C = len(cameras)
             a = cameras[k % C].center
-            if k % 2 == 1 and C > 1:
+            oblique = rng.uniform(*oblique_deg)
+            if k % 2 == 1 and C > 1:  # shared by two neighbours, each sees it at about half their angle
                 order = np.argsort([np.arctan2(c.center[1], c.center[0]) for c in cameras])
                 j = int(np.flatnonzero(order == k % C)[0])
                 a = 0.5 * (a + cameras[order[(j + 1) % C]].center)
-            face = _perturb(a - pos, np.deg2rad(rng.uniform(*oblique_deg)), rng, exact=True)
+                oblique = rng.uniform(0, 15)
+            face = _perturb(a - pos, np.deg2rad(oblique), rng, exact=True)
             poses.append(_pose_from_face(face, np.deg2rad(rng.uniform(-30, 30)), pos, centre))
             k += 1
             continue
@@ -173,7 +176,14 @@ def render_board_view(board: Board, camera: Camera, pose: np.ndarray, texture=No
     T_cam_board = T_cam_board @ pose
     Rcb, tcb = T_cam_board[:3, :3], T_cam_board[:3, 3]
     n = Rcb[:, 2]
-    d = np.concatenate([rays, np.ones(rays.shape[:2] + (1,))], axis=2)  # (Hs, Ws, 3) ray directions
+    bg = background if background is not None else np.full((h, w), 128, np.float32)
+    out = np.array(bg, np.float32, copy=True)
+    box = _board_box(camera, pose, A, pyr[0].shape)
+    if box is None:
+        return out
+    x0, y0, x1, y1 = box
+    rays = rays[y0 * s:y1 * s, x0 * s:x1 * s]
+    d = np.concatenate([rays, np.ones(rays.shape[:2] + (1,))], axis=2)  # (hs, ws, 3) ray directions
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = (n @ tcb) / (d @ n)  # ray parameter where it meets the board plane
         q = (d * depth[..., None] - tcb) @ Rcb  # board-frame points: Rcb.T @ (s d - t)
@@ -181,8 +191,7 @@ def render_board_view(board: Board, camera: Camera, pose: np.ndarray, texture=No
     tex_v = A[1, 1] * q[..., 1] + A[1, 2]
     th, tw = pyr[0].shape
     inside = (depth > 0) & (tex_u >= -0.5) & (tex_u <= tw - 0.5) & (tex_v >= -0.5) & (tex_v <= th - 0.5)
-    bg = background if background is not None else np.full((h, w), 128, np.float32)
-    bg_s = cv2.resize(bg, (w * s, h * s), interpolation=cv2.INTER_NEAREST)
+    bg_s = np.repeat(np.repeat(bg[y0:y1, x0:x1], s, axis=0), s, axis=1)
     front = float(n @ tcb) > 0  # camera on the printed side
     if front and inside.any():
         tu = np.where(inside, tex_u, 0.0)
@@ -207,8 +216,31 @@ def render_board_view(board: Board, camera: Camera, pose: np.ndarray, texture=No
         val = np.where(k0 == len(pyr) - 1, val / np.maximum(1 - frac, 1e-6), val)  # last level: no k0+1
     else:
         val = np.full(tex_u.shape, 90.0, np.float32)
-    out = np.where(inside, val, bg_s)
-    return out.reshape(h, s, w, s).mean(axis=(1, 3)).astype(np.float32)
+    crop = np.where(inside, val, bg_s)
+    out[y0:y1, x0:x1] = crop.reshape(y1 - y0, s, x1 - x0, s).mean(axis=(1, 3))
+    return out
+
+
+def _board_box(camera: Camera, pose, A, tex_hw, margin_px: int = 3):
+    """Pixel box (x0, y0, x1, y1) holding the board's projection (its outline densely sampled,
+    distorted), or None when it lies behind the camera or outside the image."""
+    th, tw = tex_hw
+    t = np.linspace(0, 1, 33)
+    u = np.concatenate([t * tw, np.full_like(t, tw), (1 - t) * tw, np.zeros_like(t)]) - 0.5
+    v = np.concatenate([np.zeros_like(t), t * th, np.full_like(t, th), (1 - t) * th]) - 0.5
+    q = np.stack([(u - A[0, 2]) / A[0, 0], (v - A[1, 2]) / A[1, 1], np.zeros_like(u)], axis=1)
+    pw = q @ pose[:3, :3].T + pose[:3, 3]
+    if np.any(camera.depth(pw) <= 1e-3):
+        x0, y0, x1, y1 = 0, 0, camera.width, camera.height  # board crosses the camera plane: full image
+    else:
+        px = camera.project(pw)
+        x0, y0 = np.floor(px.min(axis=0)).astype(int) - margin_px
+        x1, y1 = np.ceil(px.max(axis=0)).astype(int) + margin_px + 1
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, camera.width), min(y1, camera.height)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
 
 
 def _background(rng, size_wh) -> np.ndarray:
@@ -287,3 +319,19 @@ def ring_cameras(n: int = 4, radius_m: float = 3.5, height_m: float = 2.2, size_
         name = names[i] if names else f"cam{i}"
         cams.append(look_at(name, (w, h), intrinsics(f, f, cx, cy), eye, tgt, dist=d))
     return cams
+
+
+def write_board_images(folder, images: dict, ext: str = ".png") -> list:
+    """Write :func:`render_board_images` output as ``folder/<cam>/000.png ...`` (image 000 = first pose,
+    the floor pose when ``random_board_poses(floor_first=True)``). Returns the written paths."""
+    from pathlib import Path
+
+    from scapecap.io.files import write_image
+
+    folder = Path(folder)
+    paths = []
+    for cam, imgs in images.items():
+        width = max(3, len(str(len(imgs) - 1)))
+        for k, img in enumerate(imgs):
+            paths.append(write_image(folder / cam / f"{k:0{width}d}{ext}", img))
+    return paths
