@@ -21,7 +21,7 @@ from scapecap.geometry.camera import Camera, intrinsics, look_at
 #: Default image size (width, height), pixels.
 DEFAULT_SIZE_WH = (640, 480)
 #: Point every camera looks at (near the body's centre), meters, world frame.
-LOOK_AT_M = (0.0, 0.0, 0.95)
+LOOK_AT_M = (0.0, 0.0, 0.85)
 
 
 def studio_ring(
@@ -29,7 +29,7 @@ def studio_ring(
     rng: np.random.Generator | None = None,
     size_wh=DEFAULT_SIZE_WH,
     radius_m=(3.2, 3.8),
-    height_m=(1.6, 2.4),
+    height_m=(2.0, 2.5),
     focal_640=(500.0, 600.0),
     k1=(-0.10, -0.05),
 ) -> list[Camera]:

@@ -40,13 +40,15 @@ FORMAT_VERSION = 1
 FLICKER = 0.03
 #: PNG compression level of every image written.
 PNG_LEVEL = 9
-#: The board of the board images (DESIGN.md board format).
+#: The board of the board images: the repository's ``calib/charuco_7x5.yaml`` (this copy is used
+#: when the package runs without the repository's ``calib/`` folder).
+BOARD_FILE = Path(__file__).resolve().parents[2] / "calib" / "charuco_7x5.yaml"
 DEFAULT_BOARD = {
     "format_version": 1,
     "type": "charuco",
     "squares": [7, 5],
-    "square_m": 0.08,
-    "marker_m": 0.06,
+    "square_m": 0.2,
+    "marker_m": 0.15,
     "dictionary": "DICT_4X4_250",
 }
 #: Child random streams, one per concern (so e.g. more frames leave the subject unchanged).
@@ -168,7 +170,7 @@ def synthesize_take(
         )
         result = _render_take(tmp, cameras, n_frames, motion, fps, plates, rngs, tick)
         if boards > 0:
-            _write_boards(tmp / "boards", cameras, boards, rngs["boards"], board_noise, tick)
+            _write_boards(tmp / "boards", cameras, boards, rngs["boards"], board_noise, tick, result["plates_grey"])
         _replace_dir(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -245,8 +247,10 @@ def _render_take_frames(root, cameras, n_frames, motion, fps, plates, rngs, tick
     mo = motion_mod.make_motion(motion, n_frames, rngs["motion"], fps, tpose=subject.tpose)
 
     # clean plates: the room without the person and without the shadow
+    plates_grey = {}
     for ci, cam in enumerate(cameras):
         rgb, _ = renderer.render(ci, with_body=False, shadow=None)
+        plates_grey[cam.name] = rgb.mean(axis=2)
         for k in range(plates):
             img = expose(rgb, 1.0, rngs["plates"])[..., ::-1]
             path = root / "background" / (f"{cam.name}.png" if plates == 1 else f"{cam.name}/{k:03d}.png")
@@ -303,23 +307,44 @@ def _render_take_frames(root, cameras, n_frames, motion, fps, plates, rngs, tick
             ],
         },
     )
-    return {"render_seconds": render_seconds}
+    return {"render_seconds": render_seconds, "plates_grey": plates_grey}
 
 
 def _load_board():
-    from scapecap.calib.board import board_from_dict
+    from scapecap.calib.board import board_from_dict, read_board
 
+    if BOARD_FILE.is_file():
+        return read_board(BOARD_FILE)
     return board_from_dict(dict(DEFAULT_BOARD), source="scapecap.synth.take.DEFAULT_BOARD")
 
 
-def _write_boards(folder: Path, cameras, n_boards, rng, noise, tick) -> None:
-    """Board images ``folder/<cam>/NNN.png`` (grey, 000 = the board on the floor) and ``folder/board.yaml``."""
+def _write_boards(folder: Path, cameras, n_boards, rng, noise, tick, plates=None) -> None:
+    """Board images ``folder/<cam>/NNN.png`` (grey, 000 = the board on the floor) and ``folder/board.yaml``.
+
+    The board (``calib/charuco_7x5.yaml``) is rendered by :mod:`scapecap.calib.synthetic` in the
+    same distorted cameras, in front of a plain backdrop of the studio's mean grey level
+    (``plates``: camera name -> grey plate), with a per-image gain (0.85-1.05), a slight blur
+    (0.3-0.7 px) and ``noise`` grey levels of noise (0 keeps the PNGs small: the board images
+    dominate a take's size otherwise).
+    """
+    import cv2
+
     from scapecap.calib import synthetic
+    from scapecap.calib.board import board_document
 
     board = _load_board()
-    poses = synthetic.random_board_poses(rng, n_boards, floor_first=True, board=board)
-    images = synthetic.render_board_images(board, cameras, poses, rng, noise=noise, progress=lambda n: tick("boards", n))
+    poses = synthetic.random_board_poses(rng, n_boards, floor_first=True, board=board, cameras=cameras)
+    texture = synthetic.board_texture(board)
     for cam in cameras:
-        for k, img in enumerate(images[cam.name]):
+        rays = synthetic.camera_rays(cam)
+        level = float(plates[cam.name].mean()) if plates else 128.0
+        backdrop = np.full((cam.height, cam.width), level, np.float32)
+        for k, pose in enumerate(poses):
+            img = synthetic.render_board_view(board, cam, pose, texture, rays, backdrop) * rng.uniform(0.85, 1.05)
+            img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.3, 0.7))
+            if noise > 0:
+                img = img + rng.normal(0.0, noise, img.shape)
+            img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
             atomic_write_bytes(folder / cam.name / f"{k:03d}.png", png_bytes(img))
-    write_yaml(folder / "board.yaml", DEFAULT_BOARD)
+            tick("boards", 1)
+    write_yaml(folder / "board.yaml", board_document(board))
