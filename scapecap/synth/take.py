@@ -92,11 +92,21 @@ def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return header.encode("ascii") + v.tobytes() + rec.tobytes()
 
 
+#: Entries that mark a folder as a take (``--force`` replaces only such folders, or empty ones).
+TAKE_MARKERS = ("calibration.yaml", "frames", "background", "truth", "boards")
+
+
 def _check_out(out_dir: Path, force: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
-        raise InputError(f"{out_dir}: already exists and is not empty; use --force to overwrite it")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        if not force:
+            raise InputError(f"{out_dir}: already exists and is not empty; use --force to overwrite it")
+        if not any((out_dir / m).exists() for m in TAKE_MARKERS):
+            raise InputError(
+                f"{out_dir}: not empty and does not look like a take (no {', '.join(TAKE_MARKERS)}); "
+                "refusing to replace it even with --force"
+            )
 
 
 def _floor_contact(vertices: np.ndarray) -> float:

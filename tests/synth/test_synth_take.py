@@ -140,6 +140,9 @@ def test_same_seed_same_bytes_and_force(take, tmp_path):
     other.mkdir()
     (other / "stale.txt").write_text("old")
     cli = CLI_ARGS[:-4] + ["--boards", str(args["boards"]), "--size", "160x120"]
+    r = CliRunner().invoke(command, [str(other), *cli, "--force"])  # not a take: never deleted
+    assert isinstance(r.exception, InputError) and "does not look like a take" in str(r.exception)
+    (other / "calibration.yaml").write_text("old")
     r = CliRunner().invoke(command, [str(other), *cli])
     assert isinstance(r.exception, InputError) and "--force" in str(r.exception)
     assert (other / "stale.txt").exists()
