@@ -193,3 +193,19 @@ def test_likelihood_nonfinite_and_picture():
     colours = {tuple(c) for c in pic.reshape(-1, 3)}
     assert {(0, 0, 255), (255, 0, 0), (0, 255, 255)} <= colours
     L.release()
+
+
+@gl
+def test_likelihood_with_cameras_of_different_sizes():
+    v, f = standin_body("low")
+    cams = ring_cameras(2, (320, 240))
+    cams = [cams[0], cams[1].scaled(0.5)]  # 320x240 and 160x120
+    truth = SilhouetteRenderer(cams, f).render(v)
+    assert isinstance(truth, list)
+    L = Likelihood(cams, truth, f, undistort=False)
+    assert L.cost(v) == 0.0
+    batch = np.stack([v, v + [0.05, 0, 0]])
+    cs = L.costs(batch)
+    assert cs[0] == 0.0 and cs[1] > 0 and cs[1] == L.cost(batch[1])
+    assert L.overlap_picture(batch[1]).shape[0] >= 240
+    L.release()
