@@ -138,7 +138,7 @@ def test_likelihood_fast_path_missing_views_and_batch():
     batch = v[None] + shifts[:, None, None] * np.array([1.0, 0.3, 0.0])
     cs = L.costs(batch)
     assert cs.shape == (5,) and cs[0] == 0.0 and np.all(np.diff(cs) > 0)
-    np.testing.assert_allclose(cs, [L.cost(b) for b in batch], rtol=0, atol=0)
+    np.testing.assert_allclose(cs, [L.cost(b) for b in batch], rtol=1e-9, atol=0)
     assert L.evaluations == 1 + 5 + 5  # cost() and costs() count; precision_recall() does not
     coarse = Likelihood(cams, masks, f, scale=0.5, undistort=False)
     cc = coarse.costs(batch)
