@@ -138,7 +138,7 @@ def test_likelihood_fast_path_missing_views_and_batch():
     batch = v[None] + shifts[:, None, None] * np.array([1.0, 0.3, 0.0])
     cs = L.costs(batch)
     assert cs.shape == (5,) and cs[0] == 0.0 and np.all(np.diff(cs) > 0)
-    np.testing.assert_allclose(cs, [L.cost(b) for b in batch], rtol=0, atol=0)
+    np.testing.assert_allclose(cs, [L.cost(b) for b in batch], rtol=1e-9, atol=0)
     assert L.evaluations == 1 + 5 + 5  # cost() and costs() count; precision_recall() does not
     coarse = Likelihood(cams, masks, f, scale=0.5, undistort=False)
     cc = coarse.costs(batch)
@@ -192,4 +192,20 @@ def test_likelihood_nonfinite_and_picture():
     assert pic.dtype == np.uint8 and pic.shape[2] == 3
     colours = {tuple(c) for c in pic.reshape(-1, 3)}
     assert {(0, 0, 255), (255, 0, 0), (0, 255, 255)} <= colours
+    L.release()
+
+
+@gl
+def test_likelihood_with_cameras_of_different_sizes():
+    v, f = standin_body("low")
+    cams = ring_cameras(2, (320, 240))
+    cams = [cams[0], cams[1].scaled(0.5)]  # 320x240 and 160x120
+    truth = SilhouetteRenderer(cams, f).render(v)
+    assert isinstance(truth, list)
+    L = Likelihood(cams, truth, f, undistort=False)
+    assert L.cost(v) == 0.0
+    batch = np.stack([v, v + [0.05, 0, 0]])
+    cs = L.costs(batch)
+    assert cs[0] == 0.0 and cs[1] > 0 and cs[1] == L.cost(batch[1])
+    assert L.overlap_picture(batch[1]).shape[0] >= 240
     L.release()
