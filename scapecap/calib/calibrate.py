@@ -41,12 +41,14 @@ class CameraReport:
     rms_intrinsics_px: float = float("nan")
     rms_before_px: float = float("nan")
     rms_after_px: float = float("nan")
+    corners_dropped: int = 0
 
     def as_dict(self) -> dict:
         return {
             "images_used": len(self.images_used),
             "images_without_board": list(self.images_without_board),
             "images_rejected": dict(self.images_rejected),
+            "corners_dropped": int(self.corners_dropped),
             "rms_intrinsics_px": float(self.rms_intrinsics_px),
             "rms_before_px": float(self.rms_before_px),
             "rms_after_px": float(self.rms_after_px),
@@ -167,27 +169,64 @@ def detect_all(board: Board, files: dict, min_corner_fraction=MIN_CORNER_FRACTIO
 
 
 # ---------------------------------------------------------------------------- intrinsics
-def calibrate_intrinsics(board: Board, detections: dict, size_wh, camera: str, fix_k3: bool = True,
-                         min_images: int = MIN_IMAGES):
-    """Intrinsics of one camera with ``cv2.calibrateCamera``.
-
-    Returns (K (3, 3), dist (5,), rms px, {image: T_cam_board (4, 4)}).
-    """
-    names = sorted(detections, key=natural_key)
-    if len(names) < min_images:
-        raise InputError(f"camera '{camera}': only {len(names)} usable board image(s) "
-                         f"({', '.join(names) or 'none'}); need at least {min_images}")
+def _calibrate_camera(board, detections, names, size_wh, camera, fix_k3):
     obj = board.object_points()
     objp = [obj[detections[n].ids].astype(np.float32) for n in names]
     imgp = [detections[n].corners.astype(np.float32).reshape(-1, 1, 2) for n in names]
     flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
     try:
-        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(objp, imgp, tuple(size_wh), None, None, flags=flags, criteria=crit)
+        return cv2.calibrateCamera(objp, imgp, tuple(size_wh), None, None, flags=flags, criteria=crit)
     except cv2.error as e:
         raise InputError(f"camera '{camera}': intrinsic calibration failed ({str(e).strip().splitlines()[-1]})") from None
+
+
+def calibrate_intrinsics(board: Board, detections: dict, size_wh, camera: str, fix_k3: bool = True,
+                         min_images: int = MIN_IMAGES, outlier_sigmas: float = 4.0, outlier_min_px: float = 0.25,
+                         outlier_rounds: int = 2):
+    """Intrinsics of one camera with ``cv2.calibrateCamera``, with rounds of outlier removal.
+
+    Corners reprojecting further than ``max(outlier_min_px, outlier_sigmas * 1.4826 * median)``
+    from the first solution are dropped (mislocated corners), then the camera is re-solved.
+
+    Returns (K (3, 3), dist (5,), rms px, {image: T_cam_board (4, 4)}, cleaned detections,
+    number of corners dropped).
+    """
+    names = sorted(detections, key=natural_key)
+    if len(names) < min_images:
+        raise InputError(f"camera '{camera}': only {len(names)} usable board image(s) "
+                         f"({', '.join(names) or 'none'}); need at least {min_images}")
+    rms, K, dist, rvecs, tvecs = _calibrate_camera(board, detections, names, size_wh, camera, fix_k3)
+    obj = board.object_points()
+    nx = board.inner_corners[0]
+    current, dropped = dict(detections), 0
+    for _ in range(outlier_rounds):
+        errs = {}
+        for n, r, t in zip(names, rvecs, tvecs):
+            d = current[n]
+            proj = cv2.projectPoints(obj[d.ids], r, t, K, dist)[0].reshape(-1, 2)
+            errs[n] = np.linalg.norm(proj - d.corners, axis=1)
+        allerr = np.concatenate(list(errs.values()))
+        limit = max(outlier_min_px, outlier_sigmas * 1.4826 * float(np.median(allerr)))
+        cleaned, n_drop = {}, 0
+        for n in names:
+            d, keep = current[n], errs[n] <= limit
+            n_drop += int((~keep).sum())
+            ids = d.ids[keep]
+            if len(ids) >= 6 and len(np.unique(ids % nx)) >= 2 and len(np.unique(ids // nx)) >= 2:
+                cleaned[n] = Detection(ids, d.corners[keep], d.blur_px)
+        if not n_drop:
+            break
+        dropped += n_drop
+        current = cleaned
+        names = sorted(current, key=natural_key)
+        if len(names) < min_images:
+            raise InputError(f"camera '{camera}': only {len(names)} usable board image(s) after removing "
+                             f"mislocated corners; need at least {min_images}")
+        rms, K, dist, rvecs, tvecs = _calibrate_camera(board, current, names, size_wh, camera, fix_k3)
+    cleaned = current
     poses = {n: rt_to_T(r, t) for n, r, t in zip(names, rvecs, tvecs)}
-    return K, np.asarray(dist, float).ravel()[:5], float(rms), poses
+    return K, np.asarray(dist, float).ravel()[:5], float(rms), poses, cleaned, dropped
 
 
 # ---------------------------------------------------------------------------- extrinsics
@@ -388,7 +427,7 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
     if not any(floor_image in detections[c] for c in cams):
         why = "; ".join(f"{c}: {rejected.get(c, {}).get(floor_image, 'missing')}" for c in cams)
         raise InputError(f"floor image '{floor_image}': the board was not found in any camera ({why})")
-    reports, warnings, intr, poses, counts = [], [], {}, {}, {}
+    reports, warnings, intr, poses, counts, cleaned = [], [], {}, {}, {}, {}
     for c in cams:
         rep = CameraReport(c)
         rep.images_rejected = {i: r for i, r in rejected.get(c, {}).items() if r != "no board"}
@@ -398,10 +437,12 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
         if rep.images_rejected:
             warnings.append(f"camera '{c}': images rejected: "
                             + ", ".join(f"{i} ({r})" for i, r in rep.images_rejected.items()))
-        K, dist, rms, pc = calibrate_intrinsics(board, detections[c], sizes[c], c, fix_k3, min_images)
+        K, dist, rms, pc, cleaned[c], rep.corners_dropped = calibrate_intrinsics(board, detections[c], sizes[c], c,
+                                                                                 fix_k3, min_images)
         intr[c], poses[c], rep.rms_intrinsics_px = (K, dist), pc, rms
-        counts[c] = {i: len(d.ids) for i, d in detections[c].items()}
+        counts[c] = {i: len(d.ids) for i, d in cleaned[c].items()}
         reports.append(rep)
+    detections = cleaned
     T_cw, T_wb = chain_extrinsics(cams, poses, floor_image, counts)
     lost = [c for c in cams if c not in T_cw]
     if lost:
