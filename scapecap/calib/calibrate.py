@@ -28,6 +28,8 @@ from scapecap.io.files import list_images, natural_key, read_image
 
 #: Default minimum of usable images per camera.
 MIN_IMAGES = 4
+#: Default: a camera whose reprojection RMS after the adjustment exceeds this fails (pixels).
+MAX_RMS_PX = 2.0
 
 
 @dataclass
@@ -399,7 +401,7 @@ def check_plausible(cams: list[str], T_cw: dict, poses: dict, floor_image: str):
 # ---------------------------------------------------------------------------- the whole pipeline
 def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] | None = None,
                   floor_image: str | None = None, rejected: dict | None = None, fix_k3: bool = True,
-                  min_images: int = MIN_IMAGES, loss: str = "huber") -> CalibrationResult:
+                  min_images: int = MIN_IMAGES, loss: str = "huber", max_rms_px: float = MAX_RMS_PX) -> CalibrationResult:
     """Calibrate all cameras from board detections (:func:`detect_all`).
 
     Parameters
@@ -410,6 +412,10 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
     cams : camera order (default: natural order of ``detections``' keys)
     floor_image : image name of the board on the floor (default: the first image name)
     rejected : {cam: {image: reason}} for the report
+    fix_k3 : estimate k1 k2 p1 p2 only (k3 = 0)
+    min_images : fewest usable images per camera (else InputError naming it)
+    loss : robust loss of the bundle adjustment (scipy ``least_squares``; scale 1 px)
+    max_rms_px : a camera above this RMS after the adjustment fails the calibration
     """
     cams = list(cams) if cams is not None else sorted(detections, key=natural_key)
     rejected = rejected or {c: {} for c in cams}
@@ -454,6 +460,10 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
     intr, T_cw, T_wb, before, after = bundle_adjust(board, cams, intr, T_cw, T_wb, detections, floor_image, fix_k3, loss)
     check_plausible(cams, T_cw, {c: {i: T_cw[c] @ T_wb[i] for i in detections[c] if i in T_wb} for c in cams},
                     floor_image)
+    bad = [f"{c} ({after[c]:.2f} px)" for c in cams if not after[c] <= max_rms_px]
+    if bad:
+        raise InputError(f"camera(s) inconsistent with the rig after adjustment: {', '.join(bad)} reprojection RMS "
+                         f"above {max_rms_px} px; mirrored images, images out of sync, or a moved camera?")
     cameras = []
     for rep in reports:
         c = rep.name

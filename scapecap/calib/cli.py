@@ -33,7 +33,7 @@ def _fmt(v, digits=3):
 @click.option("--truth", type=click.Path(path_type=Path), default=None,
               help="Known calibration to compare with: prints a per-camera error table.")
 @click.option("--print-board", is_flag=True, help="Write the printable board image to -o and exit.")
-@click.option("--px-per-square", default=100, show_default=True, help="Printable image resolution.")
+@click.option("--px-per-square", default=120, show_default=True, help="Printable image resolution.")
 @click.option("--min-images", default=4, show_default=True, help="Fewest usable board images per camera.")
 @click.option("--k3/--no-k3", default=False, show_default=True, help="Estimate the k3 radial coefficient.")
 @click.option("--max-blur", default=2.5, show_default=True, help="Reject images blurred beyond this sigma (px).")
