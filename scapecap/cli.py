@@ -15,6 +15,7 @@ from scapecap.errors import InputError
 
 #: (module, attribute) of each subcommand, in the order of the pipeline.
 COMMANDS = [
+    ("scapecap.synth.cli", "command"),
 ]
 
 
