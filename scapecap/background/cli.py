@@ -1,0 +1,78 @@
+"""``scapecap subtract-background TAKE/``: silhouettes masks/<cam>/<frame>.png from frames and clean plates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from scapecap.background.model import Thresholds
+from scapecap.background.subtract import METHODS, Options, failure_message, subtract_take, summarize, write_summary
+from scapecap.errors import InputError
+from scapecap.io.take import Take
+
+_D = Thresholds()
+
+
+@click.command("subtract-background")
+@click.argument("take_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--views", type=int, default=None, help="Use the first N cameras of the calibration.")
+@click.option("--cameras", default=None, help="Comma-separated camera names (in that order).")
+@click.option("--frames", "frames_spec", default=None, help="Frames: 'all', names or indices 'a,b', ranges 'i:j[:step]'.")
+@click.option("--method", type=click.Choice(METHODS), default="horprasert", show_default=True,
+              help="horprasert: clean-plate model with shadow suppression; mog2: OpenCV MOG2 (no clean plate needed).")
+@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes.")
+@click.option("--force", is_flag=True, help="Recompute masks that exist already.")
+@click.option("-o", "--output", "masks_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Masks folder (default: TAKE/masks).")
+@click.option("--calibration", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Calibration file (default: found in the take or its parent folders).")
+@click.option("--cd", type=float, default=_D.cd, show_default=True, help="Chromaticity distortion threshold, noise std devs.")
+@click.option("--shadow-low", type=float, default=_D.shadow_low, show_default=True, help="Darkest brightness ratio still taken as shadow.")
+@click.option("--highlight-high", type=float, default=_D.highlight_high, show_default=True, help="Brightest ratio still taken as highlight.")
+@click.option("--sigma", type=float, default=None, help="Sensor noise std dev, grey levels (default: estimated from the plates).")
+@click.option("--sigma-floor", type=float, default=_D.sigma_floor, show_default=True, help="Lower bound of the noise spread, grey levels.")
+@click.option("--ncc", type=float, default=_D.ncc, show_default=True, help="Texture correlation below which a shadow candidate is foreground (0: off).")
+@click.option("--median", type=int, default=_D.median, show_default=True, help="Median filter size (odd; 1: off).")
+@click.option("--open-px", type=int, default=_D.open_px, show_default=True, help="Opening radius, pixels.")
+@click.option("--close-px", type=int, default=_D.close_px, show_default=True, help="Closing radius, pixels.")
+@click.option("--max-hole", type=float, default=_D.max_hole, show_default=True, help="Fill holes up to this fraction of the silhouette area.")
+@click.option("--keep-fraction", type=float, default=_D.keep_fraction, show_default=True, help="Keep components of at least this fraction of the largest.")
+@click.option("--min-area", type=int, default=_D.min_area, show_default=True, help="Drop components smaller than this, pixels.")
+def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_dir, calibration, cd, shadow_low,
+            highlight_high, sigma, sigma_floor, ncc, median, open_px, close_px, max_hole, keep_fraction, min_area):
+    """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
+
+    Frames come from frames/<cam>/ or videos/<cam>.mp4, clean plates from background/<cam>.png
+    (or background/<cam>/, several plates). Existing masks are kept unless --force. When the take
+    has truth/masks/, the IoU per camera is printed; masks/summary.json records the run.
+    """
+    from tqdm import tqdm
+
+    if jobs < 1:
+        raise InputError(f"--jobs: expected >= 1; got {jobs}")
+    try:
+        thresholds = Thresholds(cd=cd, shadow_low=shadow_low, highlight_high=highlight_high, sigma_floor=sigma_floor,
+                                median=median, open_px=open_px, close_px=close_px, max_hole=max_hole,
+                                keep_fraction=keep_fraction, min_area=min_area, ncc=ncc).validated()
+    except ValueError as e:
+        raise InputError(f"threshold option: {e}") from None
+    take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)
+    frames = take.select_frames(frames_spec)
+    options = Options(method=method, thresholds=thresholds, sigma=sigma)
+    out_dir = masks_dir if masks_dir is not None else take.root / "masks"
+    total = len(frames) * len(take.camera_names)
+    with tqdm(total=total, unit="cam-frame", desc="subtract-background", leave=False) as bar:
+        results = subtract_take(take, frames, options, out_dir, jobs=jobs, force=force, progress=bar.update)
+    sizes = {c.name: c.size_wh[0] * c.size_wh[1] for c in take.cameras}
+    summary = summarize(results, take.camera_names, options, sizes)
+    write_summary(out_dir, summary)
+    written = sum(r.status == "written" for r in results)
+    kept = sum(r.status == "kept" for r in results)
+    click.echo(f"{out_dir}: {written} mask(s) written, {kept} kept ({method})")
+    for cam, s in summary["cameras"].items():
+        if s["iou_mean"] is not None:
+            click.echo(f"  {cam}: IoU vs truth mean {s['iou_mean']:.4f}, min {s['iou_min']:.4f} over {s['frames']} frame(s)")
+    message = failure_message(results)
+    if message:
+        raise InputError(message)

@@ -1,0 +1,345 @@
+"""Background subtraction over a whole take: masks/<cam>/<frame>.png for every camera and frame.
+
+The core of ``scapecap subtract-background``; no printing, no progress bars (the CLI passes a
+``progress`` callback). Work is split into chunks of consecutive frames of one camera, so that a
+worker builds each camera's background model once and reads videos sequentially.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from scapecap.background.cleanup import clean_mask
+from scapecap.background.model import Classifier, Thresholds, fit_background_model
+from scapecap.errors import InputError
+from scapecap.io.files import read_mask, write_json
+from scapecap.io.take import Take, image_header_wh
+
+FORMAT_VERSION = 1
+METHODS = ("horprasert", "mog2")
+
+
+@dataclass(frozen=True)
+class Options:
+    """What to run: the method, its thresholds and the noise level (None = estimated)."""
+
+    method: str = "horprasert"
+    thresholds: Thresholds = Thresholds()
+    sigma: float | None = None
+    mog2_history: int = 200
+    mog2_var_threshold: float = 16.0
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Outcome of one camera-frame.
+
+    ``status``: 'written', 'kept' (mask existed, not --force) or 'failed' (``error`` says why).
+    ``iou``: against ``truth/masks`` when it exists, else None. ``fg_px``, ``shadow_px``: pixel
+    counts (shadow only for frames computed now with the Horprasert method; else -1).
+    """
+
+    camera: str
+    frame: str
+    status: str
+    iou: float | None = None
+    fg_px: int = -1
+    shadow_px: int = -1
+    error: str | None = None
+
+
+def write_mask(path, mask: np.ndarray) -> Path:
+    """Write a 0/255 mask PNG atomically (temp file in the same folder, then rename).
+
+    Unlike :func:`scapecap.io.files.atomic_write_bytes` there is no fsync per file: an
+    interrupted run can never leave a half-written mask under its final name, and a mask lost
+    to a power cut is simply recomputed on the next (resumed) run. fsync per mask costs more
+    than computing it.
+    """
+    path = Path(path)
+    ok, buf = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise InputError(f"{path}: could not encode mask")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two (H, W) bool masks (1.0 when both are empty)."""
+    union = np.count_nonzero(a | b)
+    return 1.0 if union == 0 else float(np.count_nonzero(a & b)) / union
+
+
+def truth_path(root, cam: str, frame: str) -> Path:
+    return Path(root) / "truth" / "masks" / cam / f"{frame}.png"
+
+
+def check_take(take: Take, frames: list[str], options: Options) -> None:
+    """Up-front checks before anything is written; InputError naming the camera and file.
+
+    Every selected camera needs frames (Take.open checks that and equal frame sets) and, for the
+    Horprasert method, a clean plate of the calibration's size; every frame file's header must
+    give the calibration's image size.
+    """
+    if not frames:
+        raise InputError(f"{take.root}: no frames selected")
+    for cam in take.camera_names:
+        if not take.has_rgb(cam):
+            raise InputError(f"{take.root}: camera '{cam}': no frames/{cam}/ folder and no videos/{cam}.*")
+        if options.method == "horprasert":
+            take.background_plates(cam)  # raises naming the camera and folder
+        w, h = take.camera(cam).size_wh
+        for frame in frames:
+            path = take.frame_path(cam, frame)
+            if path is None:
+                continue  # a video: checked when read
+            wh = image_header_wh(path)
+            if wh is not None and tuple(wh) != (w, h):
+                raise InputError(f"{path}: image is {wh[0]}x{wh[1]} but the calibration says {w}x{h} for camera '{cam}'")
+
+
+# ----------------------------------------------------------------------------- workers
+_WORKER: dict = {}
+
+
+def _init_worker(take: Take, options: Options, masks_dir: Path, force: bool):
+    cv2.setNumThreads(1)
+    _WORKER.clear()
+    _WORKER.update(take=take, options=options, masks_dir=masks_dir, force=force, classifiers={})
+
+
+def _classifier(cam: str) -> Classifier:
+    cache = _WORKER["classifiers"]
+    if cam not in cache:
+        take, opt = _WORKER["take"], _WORKER["options"]
+        model = fit_background_model(take.background_plates(cam), sigma=opt.sigma, sigma_floor=opt.thresholds.sigma_floor)
+        cache[cam] = Classifier(model, opt.thresholds)
+    return cache[cam]
+
+
+def _score(root, cam, frame, mask: np.ndarray) -> float | None:
+    tp = truth_path(root, cam, frame)
+    if not tp.is_file():
+        return None
+    truth = read_mask(tp)
+    if truth.shape != mask.shape:
+        raise InputError(f"{tp}: truth mask is {truth.shape[1]}x{truth.shape[0]} but the mask is {mask.shape[1]}x{mask.shape[0]}")
+    return iou(mask, truth)
+
+
+def _kept(take, cam, frame, path) -> FrameResult:
+    score = None
+    if truth_path(take.root, cam, frame).is_file():
+        score = _score(take.root, cam, frame, read_mask(path))
+    return FrameResult(cam, frame, "kept", score)
+
+
+def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
+    take, opt, masks_dir, force = (_WORKER[k] for k in ("take", "options", "masks_dir", "force"))
+    t = opt.thresholds
+    out = []
+    for frame in frames:
+        path = Path(masks_dir) / cam / f"{frame}.png"
+        try:
+            if path.is_file() and not force:
+                out.append(_kept(take, cam, frame, path))
+                continue
+            clf = _classifier(cam)
+            fg, shadow, _ = clf(take.read_frame(cam, frame))
+            mask = clean_mask(fg, t.median, t.open_px, t.close_px, t.max_hole, t.keep_fraction, t.min_area)
+            binary = mask > 0
+            score = _score(take.root, cam, frame, binary)
+            write_mask(path, mask)
+            out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary)),
+                                   int(np.count_nonzero(shadow & ~binary))))
+        except InputError as e:
+            out.append(FrameResult(cam, frame, "failed", error=str(e)))
+    return out
+
+
+def mog2_masks(frames_iter, plates=(), history: int = 200, var_threshold: float = 16.0,
+               thresholds: Thresholds = Thresholds(), plate_repeats: int = 30):
+    """OpenCV MOG2 over a sequence of frames, fed in order; yields (H, W) uint8 masks (0/255).
+
+    Clean plates, when given, are fed first (``plate_repeats`` times in all) so the model starts
+    from the empty scene. MOG2's shadow label (127) counts as background; the masks get the same
+    clean-up as the Horprasert method.
+    """
+    sub = cv2.createBackgroundSubtractorMOG2(history=history, varThreshold=var_threshold, detectShadows=True)
+    plates = list(plates)
+    for i in range(plate_repeats if plates else 0):
+        sub.apply(plates[i % len(plates)])
+    t = thresholds
+    for frame in frames_iter:
+        if frame is None:
+            yield None
+            continue
+        raw = sub.apply(frame) == 255
+        yield clean_mask(raw, t.median, t.open_px, t.close_px, t.max_hole, t.keep_fraction, t.min_area)
+
+
+def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
+    """All frames of one camera in order (MOG2 is sequential); existing masks are still fed."""
+    take, opt, masks_dir, force = (_WORKER[k] for k in ("take", "options", "masks_dir", "force"))
+    try:
+        plates = take.background_plates(cam)
+    except InputError:
+        plates = []
+    out, errors = [], {}
+
+    def reader():
+        for frame in frames:
+            try:
+                yield take.read_frame(cam, frame)
+            except InputError as e:
+                errors[frame] = str(e)
+                yield None
+
+    gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds)
+    for frame, mask in zip(frames, gen):
+        path = Path(masks_dir) / cam / f"{frame}.png"
+        try:
+            if mask is None:
+                raise InputError(errors[frame])
+            if path.is_file() and not force:
+                out.append(_kept(take, cam, frame, path))
+                continue
+            binary = mask > 0
+            score = _score(take.root, cam, frame, binary)
+            write_mask(path, mask)
+            out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary))))
+        except InputError as e:
+            out.append(FrameResult(cam, frame, "failed", error=str(e)))
+    return out
+
+
+def _run_task(task):
+    kind, cam, frames = task
+    return _mog2_camera(cam, frames) if kind == "mog2" else _horprasert_chunk(cam, frames)
+
+
+def _chunks(take: Take, frames: list[str], options: Options, jobs: int) -> list[tuple]:
+    if options.method == "mog2":
+        return [("mog2", cam, list(frames)) for cam in take.camera_names]
+    size = max(1, min(32, len(frames) * len(take.camera_names) // max(1, 4 * jobs)))
+    return [("horprasert", cam, frames[i:i + size]) for cam in take.camera_names for i in range(0, len(frames), size)]
+
+
+# ----------------------------------------------------------------------------- the stage
+def subtract_take(take: Take, frames: list[str] | None = None, options: Options = Options(), masks_dir=None,
+                  jobs: int = 2, force: bool = False, progress=None) -> list[FrameResult]:
+    """Write ``masks/<cam>/<frame>.png`` (0/255 uint8) for every selected camera and frame.
+
+    Parameters
+    ----------
+    take : Take
+        The opened take (its cameras are the selected ones).
+    frames : list of frame names, optional (default: all)
+    options : Options
+    masks_dir : path, optional (default ``<take>/masks``)
+    jobs : int
+        Worker processes; 1 runs in this process.
+    force : bool
+        Recompute masks that exist already.
+    progress : callable(n_done: int), optional
+        Called with the number of camera-frames finished since the last call.
+
+    Returns
+    -------
+    list of FrameResult, camera-major then frame order. Failed frames are reported there (the
+    caller raises); nothing is written for them.
+    """
+    if options.method not in METHODS:
+        raise InputError(f"--method: expected one of {', '.join(METHODS)}; got '{options.method}'")
+    options.thresholds.validated()
+    frames = list(take.frame_names if frames is None else frames)
+    check_take(take, frames, options)
+    masks_dir = Path(masks_dir) if masks_dir is not None else take.root / "masks"
+    take.close()
+    tasks = _chunks(take, frames, options, jobs)
+    results = []
+    if jobs <= 1 or len(tasks) == 1:
+        _init_worker(take, options, masks_dir, force)
+        try:
+            for task in tasks:
+                r = _run_task(task)
+                results += r
+                if progress:
+                    progress(len(r))
+        finally:
+            _WORKER.clear()
+            take.close()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                                 initargs=(take, options, masks_dir, force)) as pool:
+            for r in pool.map(_run_task, tasks):
+                results += r
+                if progress:
+                    progress(len(r))
+    order = {c: i for i, c in enumerate(take.camera_names)}
+    index = {f: i for i, f in enumerate(frames)}
+    results.sort(key=lambda r: (order[r.camera], index[r.frame]))
+    return results
+
+
+def summarize(results: list[FrameResult], camera_names: list[str], options: Options, image_px: dict) -> dict:
+    """The ``masks/summary.json`` document: per camera mean/min IoU (when truth exists), frames,
+    foreground and shadow fractions of the image, with the method and thresholds used."""
+    cams = {}
+    for cam in camera_names:
+        rs = [r for r in results if r.camera == cam]
+        ious = [r.iou for r in rs if r.iou is not None]
+        written = [r for r in rs if r.status == "written"]
+        shadow = [r.shadow_px / image_px[cam] for r in written if r.shadow_px >= 0]
+        cams[cam] = {
+            "frames": len(rs),
+            "written": len(written),
+            "kept": sum(r.status == "kept" for r in rs),
+            "failed": sum(r.status == "failed" for r in rs),
+            "iou_mean": float(np.mean(ious)) if ious else None,
+            "iou_min": float(np.min(ious)) if ious else None,
+            "foreground_fraction": float(np.mean([r.fg_px / image_px[cam] for r in written])) if written else None,
+            "shadow_fraction": float(np.mean(shadow)) if shadow else None,
+        }
+    return {
+        "format_version": FORMAT_VERSION,
+        "method": options.method,
+        "thresholds": options.thresholds.as_dict(),
+        "sigma": options.sigma,
+        "cameras": cams,
+    }
+
+
+def write_summary(masks_dir, summary: dict) -> Path:
+    return write_json(Path(masks_dir) / "summary.json", summary)
+
+
+def failure_message(results: list[FrameResult]) -> str | None:
+    """One line naming the failed camera-frames (first error quoted), or None when all went well."""
+    failed = [r for r in results if r.status == "failed"]
+    if not failed:
+        return None
+    more = f" (and {len(failed) - 1} more camera-frame(s))" if len(failed) > 1 else ""
+    return f"{failed[0].error}{more}; nothing was written for the failed frame(s)"
+
+
+def default_jobs() -> int:
+    return min(2, os.cpu_count() or 1)

@@ -1,0 +1,139 @@
+"""Background model: noise estimate, distortions against a direct formula, shadow labels."""
+
+import numpy as np
+import pytest
+
+from scapecap.background.cleanup import clean_mask, fill_small_holes, keep_largest
+from scapecap.background.model import (BackgroundModel, Classifier, Thresholds, classify, distortions,
+                                       estimate_noise_sigma, fit_background_model)
+
+
+def _plate(rng, h=60, w=80):
+    yy, xx = np.mgrid[0:h, 0:w]
+    base = np.stack([80 + 40 * np.sin(xx / 7.0), 120 + 30 * np.cos(yy / 5.0), 150 + 0 * xx], axis=-1)
+    return base.astype(np.float64)
+
+
+def test_noise_sigma_recovers_added_noise():
+    rng = np.random.default_rng(0)
+    clean = _plate(rng, 120, 160)
+    for sigma in (2.0, 5.0):
+        img = np.clip(np.round(clean + rng.normal(0, sigma, clean.shape)), 0, 255).astype(np.uint8)
+        est = estimate_noise_sigma(img)
+        assert est.shape == (3,)
+        np.testing.assert_allclose(est, sigma, rtol=0.2)
+
+
+def test_noise_sigma_bad_shape():
+    with pytest.raises(ValueError, match="must be"):
+        estimate_noise_sigma(np.zeros((2, 2, 3)))
+
+
+def test_distortions_match_direct_formula():
+    rng = np.random.default_rng(1)
+    mean = rng.uniform(20, 230, (7, 9, 3)).astype(np.float32)
+    spread = rng.uniform(1, 6, (7, 9, 3)).astype(np.float32)
+    model = BackgroundModel(mean, spread, 1)
+    frame = rng.integers(0, 256, (7, 9, 3)).astype(np.uint8)
+    alpha, cd = distortions(model, frame)
+    a2, cd2, _ = Classifier(model, Thresholds(ncc=0)).distortions(frame)
+    I, E, s = frame.astype(np.float64), mean.astype(np.float64), spread.astype(np.float64)
+    # alpha minimises sum_c ((I - a E) / s)^2
+    ref_alpha = (I * E / s**2).sum(-1) / ((E / s) ** 2).sum(-1)
+    ref_cd = np.sqrt((((I - ref_alpha[..., None] * E) / s) ** 2).sum(-1))
+    np.testing.assert_allclose(alpha, ref_alpha, rtol=1e-4)
+    np.testing.assert_allclose(cd, ref_cd, rtol=1e-3, atol=1e-2)
+    np.testing.assert_allclose(a2, ref_alpha, rtol=1e-4)
+    np.testing.assert_allclose(cd2, ref_cd, rtol=1e-3, atol=1e-2)
+
+
+def test_shadow_and_gain_are_background_but_colour_change_is_foreground():
+    rng = np.random.default_rng(2)
+    plate = np.clip(_plate(rng) + rng.normal(0, 2, (60, 80, 3)), 0, 255).astype(np.uint8)
+    model = fit_background_model([plate])
+    frame = plate.astype(np.float64) * 1.04  # exposure flicker everywhere
+    frame[:, :30] *= 0.6  # a cast shadow on the left
+    frame[20:40, 50:70] = (40, 200, 60)  # a green object
+    frame = np.clip(np.round(frame + rng.normal(0, 2, frame.shape)), 0, 255).astype(np.uint8)
+    fg, shadow, highlight = classify(model, frame)
+    assert fg[22:38, 52:68].all()
+    # raw labels: noise alone exceeds cd = 3 noise std devs at about exp(-4.5) = 1.1 % of pixels
+    assert fg[:, :30].mean() < 0.03
+    assert shadow[:, :30].mean() > 0.95
+    assert fg[:, 30:50].mean() < 0.03
+    mask = clean_mask(fg) > 0
+    assert mask[:, :48].sum() == 0 and mask[22:38, 52:68].all()
+    assert not (fg & shadow).any() and not (shadow & highlight).any()
+
+
+def test_too_dark_is_foreground():
+    rng = np.random.default_rng(3)
+    plate = np.clip(_plate(rng) + rng.normal(0, 2, (60, 80, 3)), 0, 255).astype(np.uint8)
+    model = fit_background_model([plate])
+    frame = plate.copy()
+    frame[10:30, 10:30] = (plate[10:30, 10:30] * 0.25).astype(np.uint8)  # same hue, far darker than a shadow
+    fg, shadow, _ = classify(model, frame, Thresholds(shadow_low=0.4))
+    assert fg[10:30, 10:30].mean() > 0.95
+    fg2, shadow2, _ = classify(model, frame, Thresholds(shadow_low=0.2))
+    assert shadow2[10:30, 10:30].mean() > 0.95
+
+
+def test_several_plates_use_their_variance():
+    rng = np.random.default_rng(4)
+    clean = _plate(rng)
+    noise = np.ones((60, 80, 1)) * np.where(np.arange(80) < 40, 1.5, 8.0)[None, :, None]
+    plates = [np.clip(np.round(clean + rng.normal(0, 1, clean.shape) * noise), 0, 255).astype(np.uint8) for _ in range(8)]
+    model = fit_background_model(plates)
+    assert model.n_plates == 8
+    left, right = model.spread[:, 5:35].mean(), model.spread[:, 45:75].mean()
+    assert right > 3 * left
+    np.testing.assert_allclose(model.mean, np.mean(plates, axis=0), atol=1e-3)
+
+
+def test_model_bad_input():
+    with pytest.raises(ValueError, match="at least one"):
+        fit_background_model([])
+    with pytest.raises(ValueError, match="one size"):
+        fit_background_model([np.zeros((4, 4, 3), np.uint8), np.zeros((5, 4, 3), np.uint8)])
+    model = fit_background_model([np.full((4, 4, 3), 100, np.uint8)])
+    with pytest.raises(ValueError, match=r"\(4, 4, 3\)"):
+        classify(model, np.zeros((5, 4, 3), np.uint8))
+    with pytest.raises(ValueError, match="shadow_low"):
+        Thresholds(shadow_low=1.2).validated()
+    with pytest.raises(ValueError, match="median"):
+        Thresholds(median=4).validated()
+
+
+def test_texture_test_catches_same_hue_object():
+    rng = np.random.default_rng(5)
+    h, w = 60, 80
+    tex = rng.uniform(-40, 40, (h, w, 1))
+    plate = np.clip(np.round(np.array([100.0, 120.0, 140.0]) + tex + rng.normal(0, 1.5, (h, w, 3))), 0, 255).astype(np.uint8)
+    model = fit_background_model([plate], sigma=1.5)
+    frame = plate.astype(np.float64)
+    frame[:, :30] *= 0.6  # a real shadow keeps the texture
+    frame[20:40, 45:70] = np.array([100.0, 120.0, 140.0]) * 0.6  # a flat object of the same hue, shadow-dark
+    frame = np.clip(np.round(frame + rng.normal(0, 1.5, frame.shape)), 0, 255).astype(np.uint8)
+    fg_off, _, _ = classify(model, frame, Thresholds(ncc=0))
+    fg_on, _, _ = classify(model, frame, Thresholds(ncc=0.5))
+    assert fg_off[22:38, 47:68].mean() < 0.5
+    assert fg_on[22:38, 47:68].mean() > 0.9
+    assert fg_on[:, 3:27].mean() < 0.02
+
+
+def test_clean_mask_removes_specks_keeps_largest_fills_small_holes():
+    m = np.zeros((100, 100), bool)
+    m[20:80, 30:60] = True  # body
+    m[40:45, 40:45] = False  # small hole: filled
+    m[30:70, 62:70] = True  # arm, a separate component of ~ 1/6: kept
+    m[5, 5] = m[90, 90] = True  # specks: removed
+    m[85:92, 5:12] = True  # a small blob, < 5 % of the largest: dropped
+    out = clean_mask(m) > 0
+    assert out[42, 42] and out[50, 65] and not out[5, 5] and not out[90, 90] and not out[88, 8]
+    assert abs(int(out[20:80, 30:60].sum()) - 60 * 30) < 40
+    big_hole = np.zeros((100, 100), np.uint8)
+    big_hole[10:90, 10:90] = 255
+    big_hole[30:70, 30:70] = 0  # 1600 px hole in a 4800 px ring: kept
+    assert fill_small_holes(big_hole, 0.01)[50, 50] == 0
+    assert fill_small_holes(big_hole, 0.5)[50, 50] == 255
+    assert keep_largest(np.zeros((5, 5), np.uint8), 0.1, 1).sum() == 0
