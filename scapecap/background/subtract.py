@@ -7,6 +7,7 @@ worker builds each camera's background model once and reads videos sequentially.
 
 from __future__ import annotations
 
+import itertools
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -17,7 +18,7 @@ import cv2
 import numpy as np
 
 from scapecap.background.cleanup import clean_mask
-from scapecap.background.model import Classifier, Thresholds, fit_background_model
+from scapecap.background.model import Classifier, Thresholds, estimate_noise_sigma, fit_background_model
 from scapecap.errors import InputError
 from scapecap.io.files import read_mask, write_json
 from scapecap.io.take import Take, image_header_wh
@@ -176,19 +177,35 @@ def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
 
 
 def mog2_masks(frames_iter, plates=(), history: int = 200, var_threshold: float = 16.0,
-               thresholds: Thresholds = Thresholds(), plate_repeats: int = 30):
+               thresholds: Thresholds = Thresholds(), plate_repeats: int = 30, sigma: float | None = None):
     """OpenCV MOG2 over a sequence of frames, fed in order; yields (H, W) uint8 masks (0/255).
 
     Clean plates, when given, are fed first (``plate_repeats`` times in all) so the model starts
-    from the empty scene. MOG2's shadow label (127) counts as background; the masks get the same
-    clean-up as the Horprasert method.
+    from the empty scene. MOG2's smallest variance is set to the sensor noise (``sigma``, else
+    estimated from the first plate or frame): a repeated single plate would otherwise teach it a
+    near-zero variance and every noisy pixel would be foreground. MOG2's shadow label (127)
+    counts as background; the masks get the same clean-up as the Horprasert method.
     """
     sub = cv2.createBackgroundSubtractorMOG2(history=history, varThreshold=var_threshold, detectShadows=True)
     plates = list(plates)
+    t = thresholds
+    frames_iter = iter(frames_iter)
+    pending = []
+    if sigma is None:
+        ref = plates[0] if plates else None
+        while ref is None:
+            try:
+                ref = next(frames_iter)
+            except StopIteration:
+                return
+            pending.append(ref)
+        sigma = float(np.mean(estimate_noise_sigma(ref)))
+    var_min = 2.0 * max(sigma, t.sigma_floor) ** 2  # frame minus background: twice the noise
+    sub.setVarMin(var_min)
+    sub.setVarInit(max(sub.getVarInit(), 1.5 * var_min))
     for i in range(plate_repeats if plates else 0):
         sub.apply(plates[i % len(plates)])
-    t = thresholds
-    for frame in frames_iter:
+    for frame in itertools.chain(pending, frames_iter):
         if frame is None:
             yield None
             continue
@@ -213,7 +230,7 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
                 errors[frame] = str(e)
                 yield None
 
-    gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds)
+    gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds, sigma=opt.sigma)
     for frame, mask in zip(frames, gen):
         path = Path(masks_dir) / cam / f"{frame}.png"
         try:

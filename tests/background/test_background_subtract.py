@@ -1,0 +1,196 @@
+"""subtract-background on toy takes: quality, shadows, resume, videos, MOG2, bad input, CLI."""
+
+import json
+import shutil
+
+import click
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from scapecap.background.cli import command
+from scapecap.background.subtract import Options, failure_message, iou, subtract_take
+from scapecap.background.toy import make_toy_take
+from scapecap.cli import Group
+from scapecap.errors import InputError
+from scapecap.io.files import read_mask
+from scapecap.io.take import Take
+
+
+def _cli():
+    group = click.Group(cls=Group) if False else Group(name="scapecap")
+    group.add_command(command)
+    return group
+
+
+def run_cli(*args):
+    return CliRunner().invoke(_cli(), ["subtract-background", *map(str, args)])
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return make_toy_take(tmp_path_factory.mktemp("toy") / "take", n_cameras=2, n_frames=3, size_wh=(320, 240), seed=3)
+
+
+def _copy(toy, tmp_path):
+    dst = tmp_path / "take"
+    shutil.copytree(toy, dst)
+    return dst
+
+
+def _mean_iou(root, cam, frames):
+    return np.mean([iou(read_mask(root / "masks" / cam / f"{f}.png"), read_mask(root / "truth" / "masks" / cam / f"{f}.png")) for f in frames])
+
+
+def test_quality_and_shadows_on_toy_take(tmp_path):
+    root = make_toy_take(tmp_path / "take", n_cameras=3, n_frames=3, size_wh=(640, 480), seed=11)
+    take = Take.open(root)
+    results = subtract_take(take, jobs=1)
+    assert [r.status for r in results] == ["written"] * 9
+    for cam in take.camera_names:
+        assert _mean_iou(root, cam, take.frame_names) >= 0.97
+        for f in take.frame_names:
+            shadow = read_mask(root / "truth" / "shadow" / cam / f"{f}.png")
+            mask = read_mask(root / "masks" / cam / f"{f}.png")
+            assert shadow.sum() > 500
+            assert (mask & shadow).sum() / shadow.sum() < 0.01  # floor shadow is not foreground
+    # without shadow suppression (any darkening is foreground) the shadow would be taken
+    r2 = subtract_take(take, options=Options(thresholds=__import__("scapecap.background.model", fromlist=["T"]).Thresholds(shadow_low=0.99)),
+                       masks_dir=tmp_path / "m2", jobs=1)
+    assert all(r.status == "written" for r in r2)
+    mask = read_mask(tmp_path / "m2" / "cam0" / "000000.png")
+    shadow = read_mask(root / "truth" / "shadow" / "cam0" / "000000.png")
+    assert (mask & shadow).sum() / shadow.sum() > 0.5
+
+
+def test_cli_summary_resume_force(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    r = run_cli(root, "--jobs", "2")
+    assert r.exit_code == 0, r.output
+    assert "cam0: IoU vs truth mean" in r.output and "cam1: IoU" in r.output
+    summary = json.loads((root / "masks" / "summary.json").read_text())
+    assert summary["format_version"] == 1 and summary["method"] == "horprasert"
+    assert summary["thresholds"]["cd"] == 3.0
+    for cam in ("cam0", "cam1"):
+        assert summary["cameras"][cam]["iou_mean"] >= 0.95
+        assert summary["cameras"][cam]["written"] == 3
+    m = cv2.imread(str(root / "masks" / "cam0" / "000001.png"), cv2.IMREAD_UNCHANGED)
+    assert m.dtype == np.uint8 and m.shape == (240, 320) and set(np.unique(m)) <= {0, 255}
+    # resume: an existing mask is kept (even a wrong one), a missing one is recomputed
+    (root / "masks" / "cam1" / "000002.png").unlink()
+    cv2.imwrite(str(root / "masks" / "cam0" / "000000.png"), np.zeros((240, 320), np.uint8))
+    r = run_cli(root, "--jobs", "1")
+    assert r.exit_code == 0, r.output
+    assert "1 mask(s) written, 5 kept" in r.output
+    assert read_mask(root / "masks" / "cam0" / "000000.png").sum() == 0
+    assert (root / "masks" / "cam1" / "000002.png").is_file()
+    r = run_cli(root, "--force", "--cameras", "cam0", "--frames", "0")
+    assert r.exit_code == 0 and "1 mask(s) written, 0 kept" in r.output
+    assert read_mask(root / "masks" / "cam0" / "000000.png").sum() > 1000
+    assert not list((root / "masks").rglob("*.tmp"))
+
+
+def test_cli_output_dir_and_threshold_options(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    r = run_cli(root, "--views", "1", "-o", tmp_path / "out", "--cd", "4", "--median", "5", "--shadow-low", "0.3")
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["cam0", "summary.json"]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["thresholds"]["cd"] == 4.0 and s["thresholds"]["median"] == 5 and s["thresholds"]["shadow_low"] == 0.3
+    r = run_cli(root, "--median", "4")
+    assert r.exit_code == 2 and "median" in r.output
+
+
+def test_mog2_with_and_without_plate(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    r = run_cli(root, "--method", "mog2", "-o", tmp_path / "mog")
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "mog" / "summary.json").read_text())
+    assert s["method"] == "mog2"
+    assert s["cameras"]["cam0"]["iou_mean"] > 0.5
+    shutil.rmtree(root / "background")
+    r = run_cli(root, "--method", "mog2", "-o", tmp_path / "mog_noplate")
+    assert r.exit_code == 0, r.output
+    assert len(list((tmp_path / "mog_noplate" / "cam1").glob("*.png"))) == 3
+    r = run_cli(root)  # the default method needs the plate
+    assert r.exit_code == 2 and "cam0" in r.output and "clean plate" in r.output
+
+
+def test_video_input(tmp_path):
+    if not cv2.VideoWriter_fourcc(*"FFV1"):
+        pytest.skip("no FFV1")
+    root = make_toy_take(tmp_path / "take", n_cameras=2, n_frames=3, size_wh=(320, 240), seed=3, video=True)
+    if not (root / "videos" / "cam0.avi").is_file() or (root / "videos" / "cam0.avi").stat().st_size == 0:
+        pytest.skip("this OpenCV build cannot write FFV1 videos")
+    r = run_cli(root, "--jobs", "2")
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (root / "masks" / "cam1").glob("*.png")) == ["000000.png", "000001.png", "000002.png"]
+    for cam in ("cam0", "cam1"):
+        assert _mean_iou(root, cam, ["000000", "000001", "000002"]) >= 0.95
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_missing_background_names_camera(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    (root / "background" / "cam1.png").unlink()
+    r = run_cli(root)
+    assert r.exit_code == 2
+    assert "cam1" in r.output and "background" in r.output
+    assert not (root / "masks").exists()  # checked before anything is written
+
+
+def test_background_size_differs(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    cv2.imwrite(str(root / "background" / "cam0.png"), np.zeros((100, 100, 3), np.uint8))
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam0.png" in r.output and "100x100" in r.output
+
+
+def test_frame_size_differs(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    cv2.imwrite(str(root / "frames" / "cam1" / "000001.png"), np.zeros((100, 120, 3), np.uint8))
+    r = run_cli(root)
+    assert r.exit_code == 2
+    assert "cam1" in r.output and "000001.png" in r.output and "120x100" in r.output
+    assert not (root / "masks").exists()
+
+
+def test_different_frame_sets(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    (root / "frames" / "cam1" / "000002.png").unlink()
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam1" in r.output and "000002" in r.output
+
+
+def test_truncated_frame_nothing_written_for_it(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    p = root / "frames" / "cam0" / "000001.png"
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    r = run_cli(root, "--jobs", "2")
+    assert r.exit_code == 2
+    assert "000001.png" in r.output and "cam0" in r.output
+    assert not (root / "masks" / "cam0" / "000001.png").exists()
+    # the other camera-frames are done, none skipped silently
+    assert len(list((root / "masks").rglob("*.png"))) == 5
+    s = json.loads((root / "masks" / "summary.json").read_text())
+    assert s["cameras"]["cam0"]["failed"] == 1
+
+
+def test_empty_take_and_no_frames(tmp_path):
+    root = make_toy_take(tmp_path / "take", n_cameras=1, n_frames=1, size_wh=(64, 48))
+    (root / "frames" / "cam0" / "000000.png").unlink()
+    r = run_cli(root)
+    assert r.exit_code == 2 and "empty take" in r.output
+    shutil.rmtree(root / "frames")
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam0" in r.output
+    r = run_cli(tmp_path / "nope")
+    assert r.exit_code == 2 and "not found" in r.output
+
+
+def test_failure_message_and_method_check(toy):
+    take = Take.open(toy)
+    with pytest.raises(InputError, match="method"):
+        subtract_take(take, options=Options(method="magic"))
+    assert failure_message([]) is None
