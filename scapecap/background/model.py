@@ -263,8 +263,8 @@ class Classifier:
         self.model = model
         self.t = thresholds.validated()
         w, inv_denom, inv_s = model.terms()
-        self.w = [np.ascontiguousarray(w[..., c]) for c in range(3)]
-        self.inv_s = [np.ascontiguousarray(inv_s[..., c]) for c in range(3)]
+        self.w3, self.inv_s3 = np.ascontiguousarray(w), np.ascontiguousarray(inv_s)
+        self._ones = np.ones((1, 3), np.float32)
         self.inv_denom = inv_denom
         self.denom = (1.0 / inv_denom).astype(np.float32)
         k = self.t.ncc_window
@@ -281,31 +281,32 @@ class Classifier:
         self.mu_e = mu.astype(np.float32)
         self.sd_e = np.sqrt(var).astype(np.float32)
 
-    def distortions(self, frame: np.ndarray):
-        """(alpha, cd), each (H, W) float32: see :func:`distortions`."""
+    def _cd2(self, frame: np.ndarray):
         frame = np.asarray(frame)
         if frame.shape != self.model.mean.shape:
             raise ValueError(f"frame must be {self.model.mean.shape} like the background model; got {frame.shape}")
-        ch = cv2.split(frame)
-        f = [c.astype(np.float32) for c in ch]
-        num = f[0] * self.w[0]
-        num += f[1] * self.w[1]
-        num += f[2] * self.w[2]
-        alpha = num * self.inv_denom
-        z2 = np.square(f[0] * self.inv_s[0])
-        z2 += np.square(f[1] * self.inv_s[1])
-        z2 += np.square(f[2] * self.inv_s[2])
-        z2 -= alpha * alpha * self.denom
-        np.maximum(z2, 0, out=z2)
-        return alpha, np.sqrt(z2), f
+        f = frame.astype(np.float32)
+        # alpha = sum_c I_c (E_c / s_c^2) / sum_c (E_c / s_c)^2; cv2.transform sums the channels
+        alpha = cv2.transform(f * self.w3, self._ones)
+        alpha *= self.inv_denom
+        # CD^2 = sum_c (I_c / s_c)^2 - alpha^2 sum_c (E_c / s_c)^2
+        z = f * self.inv_s3
+        np.multiply(z, z, out=z)
+        cd2 = cv2.transform(z, self._ones)
+        cd2 -= alpha * alpha * self.denom
+        return alpha, cd2, f
+
+    def distortions(self, frame: np.ndarray):
+        """(alpha, cd), each (H, W) float32: see :func:`distortions`."""
+        alpha, cd2, _ = self._cd2(frame)
+        np.maximum(cd2, 0, out=cd2)
+        return alpha, np.sqrt(cd2)
 
     def _ncc(self, f, ys, xs):
         """Normalised cross-correlation of the frame's and the plate's grey levels in the window
         around each pixel ``(ys, xs)``: ``(mean(I E) - mean(I) mean(E)) / (sd_I sd_E)``, from
         integral images (only the listed pixels are evaluated)."""
-        gray = f[0] * _GRAY[0]
-        gray += f[1] * _GRAY[1]
-        gray += f[2] * _GRAY[2]
+        gray = cv2.transform(f, _GRAY[None, :])
         s1 = cv2.integral(gray, sdepth=cv2.CV_64F)
         s2 = cv2.integral(gray * gray, sdepth=cv2.CV_64F)
         se = cv2.integral(gray * self.gray_e, sdepth=cv2.CV_64F)
@@ -324,9 +325,11 @@ class Classifier:
         return cov / (np.sqrt(var_i) * np.maximum(self.sd_e[ys, xs], 1e-3))
 
     def __call__(self, frame: np.ndarray):
-        alpha, cd, f = self.distortions(frame)
+        alpha, cd2, f = self._cd2(frame)
         t = self.t
-        fg = (cd > t.cd) | (alpha < t.shadow_low) | (alpha > t.highlight_high)
+        fg = cd2 > t.cd * t.cd
+        fg |= alpha < t.shadow_low
+        fg |= alpha > t.highlight_high
         cand = ~fg & (np.abs(alpha - 1.0) > t.bg_band)
         if self.textured is not None:
             test = cand & self.textured

@@ -36,7 +36,7 @@ def test_distortions_match_direct_formula():
     model = BackgroundModel(mean, spread, 1)
     frame = rng.integers(0, 256, (7, 9, 3)).astype(np.uint8)
     alpha, cd = distortions(model, frame)
-    a2, cd2, _ = Classifier(model, Thresholds(ncc=0)).distortions(frame)
+    a2, cd2 = Classifier(model, Thresholds(ncc=0)).distortions(frame)
     I, E, s = frame.astype(np.float64), mean.astype(np.float64), spread.astype(np.float64)
     # alpha minimises sum_c ((I - a E) / s)^2
     ref_alpha = (I * E / s**2).sum(-1) / ((E / s) ** 2).sum(-1)

@@ -3,13 +3,13 @@
 import json
 import shutil
 
-import click
 import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from scapecap.background.cli import command
+from scapecap.background.model import Thresholds
 from scapecap.background.subtract import Options, failure_message, iou, subtract_take
 from scapecap.background.toy import make_toy_take
 from scapecap.cli import Group
@@ -19,7 +19,7 @@ from scapecap.io.take import Take
 
 
 def _cli():
-    group = click.Group(cls=Group) if False else Group(name="scapecap")
+    group = Group(name="scapecap")
     group.add_command(command)
     return group
 
@@ -56,8 +56,7 @@ def test_quality_and_shadows_on_toy_take(tmp_path):
             assert shadow.sum() > 500
             assert (mask & shadow).sum() / shadow.sum() < 0.01  # floor shadow is not foreground
     # without shadow suppression (any darkening is foreground) the shadow would be taken
-    r2 = subtract_take(take, options=Options(thresholds=__import__("scapecap.background.model", fromlist=["T"]).Thresholds(shadow_low=0.99)),
-                       masks_dir=tmp_path / "m2", jobs=1)
+    r2 = subtract_take(take, options=Options(thresholds=Thresholds(shadow_low=0.99)), masks_dir=tmp_path / "m2", jobs=1)
     assert all(r.status == "written" for r in r2)
     mask = read_mask(tmp_path / "m2" / "cam0" / "000000.png")
     shadow = read_mask(root / "truth" / "shadow" / "cam0" / "000000.png")
