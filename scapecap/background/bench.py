@@ -4,12 +4,14 @@ On a toy take (4 cameras, 640x480, shadows, noise, flicker; :mod:`scapecap.backg
 and, when the ``synth`` stage is installed, on a take made by ``scapecap synth``. Timings are
 wall clock over the whole stage (worker start-up, PNG decoding and mask writing included) with
 2 worker processes; the machine's load average is reported alongside, since other processes
-on a shared box slow it down.
+on a shared box slow it down. The CPU-bound rate (2 cores divided by the CPU seconds spent per
+camera-frame, workers and start-up included) estimates what 2 otherwise idle cores achieve.
 """
 
 from __future__ import annotations
 
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -36,12 +38,19 @@ def _shadow_fg(root, results) -> float | None:
     return hit / total if total else None
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished children (the pool's workers), seconds."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _run(root, method, jobs):
     take = Take.open(root)
     out = Path(root) / "masks_bench"
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_seconds()
     results = subtract_take(take, options=Options(method=method), masks_dir=out, jobs=jobs, force=True)
     dt = time.perf_counter() - t0
+    _run.cpu = _cpu_seconds() - c0
     per_cam = {c: float(np.mean([r.iou for r in results if r.camera == c])) for c in take.camera_names}
     return results, dt, per_cam
 
@@ -51,6 +60,8 @@ def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     results, dt, ious = _run(root, "horprasert", jobs)
     rows.append({"name": f"{label}: horprasert camera-frames/s (jobs={jobs})", "value": len(results) / dt,
                  "unit": "cam-frames/s", "target": ">= 100"})
+    rows.append({"name": f"{label}: horprasert CPU-bound rate on 2 idle cores (2 / CPU s per cam-frame)",
+                 "value": 2 * len(results) / _run.cpu, "unit": "cam-frames/s", "target": ">= 100"})
     for cam, v in ious.items():
         rows.append({"name": f"{label}: horprasert IoU {cam}", "value": v, "unit": "", "target": ">= 0.97"})
     sf = _shadow_fg(root, results)

@@ -70,6 +70,9 @@ class Thresholds:
         shadow keeps the plate's texture, so a candidate whose local normalised cross-correlation
         with the plate is below ``ncc`` is foreground (a body part of the background's hue).
         0 disables the test.
+    gain : bool
+        Divide ``alpha`` by its median over the image first (global exposure flicker), so that
+        ``shadow_low``, ``highlight_high`` and ``bg_band`` are relative to the frame's exposure.
     ncc_window : int
         Side of the correlation window, pixels (odd).
     texture : float
@@ -89,6 +92,7 @@ class Thresholds:
     keep_fraction: float = 0.05
     min_area: int = 50
     ncc: float = 0.5
+    gain: bool = True
     ncc_window: int = 5
     texture: float = 2.5
 
@@ -305,16 +309,20 @@ class Classifier:
     def _ncc(self, f, ys, xs):
         """Normalised cross-correlation of the frame's and the plate's grey levels in the window
         around each pixel ``(ys, xs)``: ``(mean(I E) - mean(I) mean(E)) / (sd_I sd_E)``, from
-        integral images (only the listed pixels are evaluated)."""
-        gray = cv2.transform(f, _GRAY[None, :])
+        integral images over the bounding box of the listed pixels (windows clipped at the
+        image border)."""
+        r = self.t.ncc_window // 2
+        h, w = f.shape[:2]
+        cy0, cy1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
+        cx0, cx1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
+        gray = cv2.transform(f[cy0:cy1, cx0:cx1], _GRAY[None, :])
         s1 = cv2.integral(gray, sdepth=cv2.CV_64F)
         s2 = cv2.integral(gray * gray, sdepth=cv2.CV_64F)
-        se = cv2.integral(gray * self.gray_e, sdepth=cv2.CV_64F)
-        r = self.t.ncc_window // 2
-        h, w = gray.shape
+        se = cv2.integral(gray * self.gray_e[cy0:cy1, cx0:cx1], sdepth=cv2.CV_64F)
         y0, y1 = np.maximum(ys - r, 0), np.minimum(ys + r + 1, h)
         x0, x1 = np.maximum(xs - r, 0), np.minimum(xs + r + 1, w)
         n = ((y1 - y0) * (x1 - x0)).astype(np.float64)
+        y0, y1, x0, x1 = y0 - cy0, y1 - cy0, x0 - cx0, x1 - cx0
 
         def box(S):
             return (S[y1, x1] - S[y0, x1] - S[y1, x0] + S[y0, x0]) / n
@@ -327,6 +335,12 @@ class Classifier:
     def __call__(self, frame: np.ndarray):
         alpha, cd2, f = self._cd2(frame)
         t = self.t
+        if t.gain:
+            # global exposure change: the median brightness ratio (the person covers less than
+            # half of the image), from a 1-in-16 subsample
+            g = float(np.median(alpha[::4, ::4]))
+            if 0.5 < g < 2.0:
+                alpha *= 1.0 / g
         fg = cd2 > t.cd * t.cd
         fg |= alpha < t.shadow_low
         fg |= alpha > t.highlight_high
