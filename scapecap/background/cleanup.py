@@ -87,7 +87,7 @@ def keep_largest(mask: np.ndarray, keep_fraction: float, min_area: int) -> np.nd
     return out
 
 
-def clean_mask(raw: np.ndarray, median: int = 3, open_px: int = 0, close_px: int = 1,
+def clean_mask(raw: np.ndarray, median: int = 1, open_px: int = 0, close_px: int = 0,
                max_hole: float = 0.01, keep_fraction: float = 0.05, min_area: int = 50) -> np.ndarray:
     """Turn a raw per-pixel foreground into a silhouette.
 

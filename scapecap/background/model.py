@@ -85,9 +85,9 @@ class Thresholds:
     highlight_high: float = 1.3
     bg_band: float = 0.08
     sigma_floor: float = 1.5
-    median: int = 3
+    median: int = 1
     open_px: int = 0
-    close_px: int = 1
+    close_px: int = 0
     max_hole: float = 0.01
     keep_fraction: float = 0.05
     min_area: int = 50
@@ -306,31 +306,46 @@ class Classifier:
         np.maximum(cd2, 0, out=cd2)
         return alpha, np.sqrt(cd2)
 
-    def _ncc(self, f, ys, xs):
+    def _ncc(self, f, ys, xs, fg=None):
         """Normalised cross-correlation of the frame's and the plate's grey levels in the window
         around each pixel ``(ys, xs)``: ``(mean(I E) - mean(I) mean(E)) / (sd_I sd_E)``, from
         integral images over the bounding box of the listed pixels (windows clipped at the
-        image border)."""
+        image border). With ``fg`` ((H, W) bool), the means run over the window's pixels that
+        are not foreground, so that a shadow next to the person is judged on the shadow alone;
+        a pixel with fewer than a third of its window left gets NaN."""
         r = self.t.ncc_window // 2
         h, w = f.shape[:2]
         cy0, cy1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
         cx0, cx1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
-        gray = cv2.transform(f[cy0:cy1, cx0:cx1], _GRAY[None, :])
-        s1 = cv2.integral(gray, sdepth=cv2.CV_64F)
-        s2 = cv2.integral(gray * gray, sdepth=cv2.CV_64F)
-        se = cv2.integral(gray * self.gray_e[cy0:cy1, cx0:cx1], sdepth=cv2.CV_64F)
-        y0, y1 = np.maximum(ys - r, 0), np.minimum(ys + r + 1, h)
-        x0, x1 = np.maximum(xs - r, 0), np.minimum(xs + r + 1, w)
-        n = ((y1 - y0) * (x1 - x0)).astype(np.float64)
-        y0, y1, x0, x1 = y0 - cy0, y1 - cy0, x0 - cx0, x1 - cx0
+        crop = (slice(cy0, cy1), slice(cx0, cx1))
+        gray = cv2.transform(f[crop], _GRAY[None, :])
+        e = self.gray_e[crop]
+        y0, y1 = np.maximum(ys - r, 0) - cy0, np.minimum(ys + r + 1, h) - cy0
+        x0, x1 = np.maximum(xs - r, 0) - cx0, np.minimum(xs + r + 1, w) - cx0
 
-        def box(S):
-            return (S[y1, x1] - S[y0, x1] - S[y1, x0] + S[y0, x0]) / n
+        def box(img):
+            S = cv2.integral(img, sdepth=cv2.CV_64F)
+            return S[y1, x1] - S[y0, x1] - S[y1, x0] + S[y0, x0]
 
-        mu_i = box(s1)
-        var_i = np.maximum(box(s2) - mu_i * mu_i, 1e-6)
-        cov = box(se) - mu_i * self.mu_e[ys, xs]
-        return cov / (np.sqrt(var_i) * np.maximum(self.sd_e[ys, xs], 1e-3))
+        if fg is None:
+            n = ((y1 - y0) * (x1 - x0)).astype(np.float64)
+            mu_e, var_e = self.mu_e[ys, xs], self.sd_e[ys, xs].astype(np.float64) ** 2
+        else:
+            wgt = (~fg[crop]).astype(np.float32)
+            gray = gray * wgt
+            ew = e * wgt
+            n = box(wgt)
+            n_ok = n >= (self.t.ncc_window ** 2) / 3.0
+            n = np.maximum(n, 1.0)
+            mu_e = box(ew) / n
+            var_e = np.maximum(box(ew * e) / n - mu_e * mu_e, 0)
+        mu_i = box(gray) / n
+        var_i = np.maximum(box(gray * gray) / n - mu_i * mu_i, 1e-6)  # gray * gray = w I^2 as w is 0/1
+        cov = box(gray * e) / n - mu_i * mu_e
+        ncc = cov / (np.sqrt(var_i) * np.maximum(np.sqrt(var_e), 1e-3))
+        if fg is not None:
+            ncc[~n_ok] = np.nan
+        return ncc
 
     def __call__(self, frame: np.ndarray):
         alpha, cd2, f = self._cd2(frame)
@@ -349,7 +364,7 @@ class Classifier:
             test = cand & self.textured
             ys, xs = np.nonzero(test)
             if ys.size:
-                lost = self._ncc(f, ys, xs) < t.ncc
+                lost = self._ncc(f, ys, xs, fg) < t.ncc  # NaN (too little context): kept
                 fg[ys[lost], xs[lost]] = True
                 cand[ys[lost], xs[lost]] = False
         shadow = cand & (alpha < 1.0)

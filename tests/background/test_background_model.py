@@ -124,12 +124,12 @@ def test_texture_test_catches_same_hue_object():
 def test_clean_mask_removes_specks_keeps_largest_fills_small_holes():
     m = np.zeros((100, 100), bool)
     m[20:80, 30:60] = True  # body
-    m[40:45, 40:45] = False  # small hole: filled
+    m[40:43, 40:43] = False  # small hole (9 px, 0.5 % of the area): filled
     m[30:70, 62:70] = True  # arm, a separate component of ~ 1/6: kept
     m[5, 5] = m[90, 90] = True  # specks: removed
     m[85:92, 5:12] = True  # a small blob, < 5 % of the largest: dropped
     out = clean_mask(m) > 0
-    assert out[42, 42] and out[50, 65] and not out[5, 5] and not out[90, 90] and not out[88, 8]
+    assert out[41, 41] and out[50, 65] and not out[5, 5] and not out[90, 90] and not out[88, 8]
     assert abs(int(out[20:80, 30:60].sum()) - 60 * 30) < 40
     big_hole = np.zeros((100, 100), np.uint8)
     big_hole[10:90, 10:90] = 255
