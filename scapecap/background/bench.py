@@ -79,17 +79,21 @@ def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     return rows
 
 
-def bench(frames: int = 30) -> list[dict]:
-    """Rows (name, value, unit, target) for ``make bench``."""
+def bench(frames: int = 40, size_wh=(640, 480), synth: bool = True) -> list[dict]:
+    """Rows (name, value, unit, target) for ``make bench``.
+
+    ``frames`` per camera of the toy take (4 cameras of ``size_wh``); ``synth``: also bench a
+    small take from ``scapecap synth`` when that stage is installed.
+    """
     rows = [{"name": "load average (1 min) at start", "value": os.getloadavg()[0], "unit": "", "target": ""}]
     with tempfile.TemporaryDirectory(prefix="scapecap-bg-bench-") as tmp:
-        root = make_toy_take(Path(tmp) / "toy", n_cameras=4, n_frames=frames, size_wh=(640, 480), seed=5)
-        rows += bench_take(root, "toy 4x640x480")
+        root = make_toy_take(Path(tmp) / "toy", n_cameras=4, n_frames=frames, size_wh=size_wh, seed=5)
+        rows += bench_take(root, f"toy 4x{size_wh[0]}x{size_wh[1]}")
         try:
             from scapecap.synth.cli import command as synth_command  # noqa: F401  (present once synth is merged)
         except ImportError:
             synth_command = None
-        if synth_command is not None:
+        if synth and synth_command is not None:
             rows += _bench_synth(Path(tmp) / "synth")
     rows.append({"name": "load average (1 min) at end", "value": os.getloadavg()[0], "unit": "", "target": ""})
     return rows

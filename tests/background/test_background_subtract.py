@@ -193,3 +193,24 @@ def test_failure_message_and_method_check(toy):
     with pytest.raises(InputError, match="method"):
         subtract_take(take, options=Options(method="magic"))
     assert failure_message([]) is None
+
+
+def test_several_plates_and_sigma_option(tmp_path):
+    root = make_toy_take(tmp_path / "take", n_cameras=2, n_frames=2, size_wh=(320, 240), seed=8, n_plates=4)
+    assert len(list((root / "background" / "cam0").glob("*.png"))) == 4
+    r = run_cli(root)
+    assert r.exit_code == 0, r.output
+    s = json.loads((root / "masks" / "summary.json").read_text())
+    assert all(s["cameras"][c]["iou_mean"] >= 0.95 for c in ("cam0", "cam1"))
+    r = run_cli(root, "--sigma", "3", "--force", "-o", tmp_path / "m")
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "m" / "summary.json").read_text())["sigma"] == 3.0
+
+
+def test_parallel_equals_serial(toy, tmp_path):
+    take = Take.open(toy)
+    subtract_take(take, masks_dir=tmp_path / "a", jobs=1)
+    subtract_take(take, masks_dir=tmp_path / "b", jobs=2)
+    for p in sorted((tmp_path / "a").rglob("*.png")):
+        q = tmp_path / "b" / p.relative_to(tmp_path / "a")
+        np.testing.assert_array_equal(read_mask(p), read_mask(q))
