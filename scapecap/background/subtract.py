@@ -356,7 +356,3 @@ def failure_message(results: list[FrameResult]) -> str | None:
         return None
     more = f" (and {len(failed) - 1} more camera-frame(s))" if len(failed) > 1 else ""
     return f"{failed[0].error}{more}; nothing was written for the failed frame(s)"
-
-
-def default_jobs() -> int:
-    return min(2, os.cpu_count() or 1)

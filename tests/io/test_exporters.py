@@ -114,7 +114,6 @@ def test_glb_sequence_structure_and_reload(mesh):
 
 
 def test_euler_zxy_round_trip():
-    rng = np.random.default_rng(2)
     R = Rotation.random(200, random_state=3).as_matrix()
     ang = euler_zxy_deg(R)
     np.testing.assert_allclose(rotation_zxy_deg(ang), R, atol=1e-9)
@@ -123,7 +122,6 @@ def test_euler_zxy_round_trip():
     # gimbal lock
     lock = rotation_zxy_deg(np.array([[30.0, 90.0, 0.0], [-10.0, -90.0, 0.0]]))
     np.testing.assert_allclose(rotation_zxy_deg(euler_zxy_deg(lock)), lock, atol=1e-9)
-    assert rng is not None
 
 
 def parse_bvh(text):
