@@ -208,6 +208,13 @@ def fit_background_model(plates, sigma: float | None = None, sigma_floor: float 
     n = len(plates)
     stack = np.stack(plates).astype(np.float32)
     mean = stack.mean(axis=0)
+    if n >= 2:
+        # plates taken under exposure flicker: scale each to the common exposure first (the
+        # median brightness ratio to the mean), so the variance is the noise, not the flicker
+        ref = np.maximum(mean.sum(axis=2), 1.0)
+        gains = np.array([np.median(p.sum(axis=2)[::2, ::2] / ref[::2, ::2]) for p in stack], np.float32)
+        stack /= np.clip(gains, 0.5, 2.0)[:, None, None, None]
+        mean = stack.mean(axis=0)
     if sigma is not None:
         var = np.full(shape, float(sigma) ** 2, np.float32)
     elif n >= 3:

@@ -87,7 +87,11 @@ def test_several_plates_use_their_variance():
     assert model.n_plates == 8
     left, right = model.spread[:, 5:35].mean(), model.spread[:, 45:75].mean()
     assert right > 3 * left
-    np.testing.assert_allclose(model.mean, np.mean(plates, axis=0), atol=1e-3)
+    np.testing.assert_allclose(model.mean, np.mean(plates, axis=0), atol=0.5)
+    # exposure flicker between plates is not taken for noise
+    flick = [np.clip(np.round(p * g), 0, 255).astype(np.uint8) for p, g in zip(plates, np.linspace(0.9, 1.1, 8))]
+    model2 = fit_background_model(flick)
+    np.testing.assert_allclose(model2.spread[:, 5:35].mean(), left, rtol=0.15)
 
 
 def test_model_bad_input():
