@@ -1,7 +1,9 @@
 """Benchmark of ``subtract-background``: camera-frames per second and IoU against MOG2.
 
 On a toy take (4 cameras, 640x480, shadows, noise, flicker; :mod:`scapecap.background.toy`)
-and, when the ``synth`` stage is installed, on a take made by ``scapecap synth``. Timings are
+and, when the ``synth`` stage is installed, on a take made by ``scapecap synth``. MOG2 is run
+as ``--method mog2`` does (its variance floor set to the estimated sensor noise, the plate fed
+first, the same clean-up) and once with OpenCV's default variance floor. Timings are
 wall clock over the whole stage (worker start-up, PNG decoding and mask writing included) with
 2 worker processes; the machine's load average is reported alongside, since other processes
 on a shared box slow it down. The CPU-bound rate (2 cores divided by the CPU seconds spent per
@@ -44,11 +46,11 @@ def _cpu_seconds() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def _run(root, method, jobs):
+def _run(root, method, jobs, **kw):
     take = Take.open(root)
     out = Path(root) / "masks_bench"
     t0, c0 = time.perf_counter(), _cpu_seconds()
-    results = subtract_take(take, options=Options(method=method), masks_dir=out, jobs=jobs, force=True)
+    results = subtract_take(take, options=Options(method=method, **kw), masks_dir=out, jobs=jobs, force=True)
     dt = time.perf_counter() - t0
     _run.cpu = _cpu_seconds() - c0
     per_cam = {c: float(np.mean([r.iou for r in results if r.camera == c])) for c in take.camera_names}
@@ -76,6 +78,9 @@ def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     sf = _shadow_fg(root, mres)
     if sf is not None:
         rows.append({"name": f"{label}: cast-shadow pixels in mog2 masks", "value": sf, "unit": "fraction", "target": ""})
+    _, _, sious = _run(root, "mog2", jobs, mog2_noise_floor=False)
+    rows.append({"name": f"{label}: mog2 with OpenCV's default variance floor, mean IoU", "value": float(np.mean(list(sious.values()))),
+                 "unit": "", "target": ""})
     return rows
 
 

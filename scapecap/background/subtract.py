@@ -36,6 +36,7 @@ class Options:
     sigma: float | None = None
     mog2_history: int = 200
     mog2_var_threshold: float = 16.0
+    mog2_noise_floor: bool = True  # False: OpenCV's own variance floor (for comparisons)
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,8 @@ def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
 
 
 def mog2_masks(frames_iter, plates=(), history: int = 200, var_threshold: float = 16.0,
-               thresholds: Thresholds = Thresholds(), plate_repeats: int = 30, sigma: float | None = None):
+               thresholds: Thresholds = Thresholds(), plate_repeats: int = 30, sigma: float | None = None,
+               noise_floor: bool = True):
     """OpenCV MOG2 over a sequence of frames, fed in order; yields (H, W) uint8 masks (0/255).
 
     Clean plates, when given, are fed first (``plate_repeats`` times in all) so the model starts
@@ -185,13 +187,16 @@ def mog2_masks(frames_iter, plates=(), history: int = 200, var_threshold: float 
     estimated from the first plate or frame): a repeated single plate would otherwise teach it a
     near-zero variance and every noisy pixel would be foreground. MOG2's shadow label (127)
     counts as background; the masks get the same clean-up as the Horprasert method.
+    ``noise_floor=False`` keeps OpenCV's defaults (for comparisons).
     """
     sub = cv2.createBackgroundSubtractorMOG2(history=history, varThreshold=var_threshold, detectShadows=True)
     plates = list(plates)
     t = thresholds
     frames_iter = iter(frames_iter)
     pending = []
-    if sigma is None:
+    if not noise_floor:
+        sigma = 0.0
+    elif sigma is None:
         ref = plates[0] if plates else None
         while ref is None:
             try:
@@ -200,9 +205,10 @@ def mog2_masks(frames_iter, plates=(), history: int = 200, var_threshold: float 
                 return
             pending.append(ref)
         sigma = float(np.mean(estimate_noise_sigma(ref)))
-    var_min = 2.0 * max(sigma, t.sigma_floor) ** 2  # frame minus background: twice the noise
-    sub.setVarMin(var_min)
-    sub.setVarInit(max(sub.getVarInit(), 1.5 * var_min))
+    if noise_floor:
+        var_min = 2.0 * max(sigma, t.sigma_floor) ** 2  # frame minus background: twice the noise
+        sub.setVarMin(var_min)
+        sub.setVarInit(max(sub.getVarInit(), 1.5 * var_min))
     for i in range(plate_repeats if plates else 0):
         sub.apply(plates[i % len(plates)])
     for frame in itertools.chain(pending, frames_iter):
@@ -230,7 +236,8 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
                 errors[frame] = str(e)
                 yield None
 
-    gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds, sigma=opt.sigma)
+    gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds, sigma=opt.sigma,
+                     noise_floor=opt.mog2_noise_floor)
     for frame, mask in zip(frames, gen):
         path = Path(masks_dir) / cam / f"{frame}.png"
         try:
