@@ -74,6 +74,7 @@ def write_mask(path, mask: np.ndarray) -> Path:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(buf.tobytes())
+        os.chmod(tmp, _file_mode())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -82,6 +83,17 @@ def write_mask(path, mask: np.ndarray) -> Path:
             pass
         raise
     return path
+
+
+def _file_mode() -> int:
+    if "mode" not in _MODE:
+        mask = os.umask(0)
+        os.umask(mask)
+        _MODE["mode"] = 0o666 & ~mask
+    return _MODE["mode"]
+
+
+_MODE: dict = {}
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

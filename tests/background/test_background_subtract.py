@@ -1,6 +1,7 @@
 """subtract-background on toy takes: quality, shadows, resume, videos, MOG2, bad input, CLI."""
 
 import json
+import os
 import shutil
 
 import cv2
@@ -88,6 +89,9 @@ def test_cli_summary_resume_force(toy, tmp_path):
     assert r.exit_code == 0 and "1 mask(s) written, 0 kept" in r.output
     assert read_mask(root / "masks" / "cam0" / "000000.png").sum() > 1000
     assert not list((root / "masks").rglob("*.tmp"))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (root / "masks" / "cam0" / "000001.png").stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
 
 
 def test_cli_output_dir_and_threshold_options(toy, tmp_path):
