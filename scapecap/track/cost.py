@@ -2,7 +2,7 @@
 
 For a batch of states (pose, T) of the :class:`~scapecap.track.model.CylinderBody`::
 
-    cost = sil / ref  +  edge_weight * edge  +  penetration_weight * pen
+    cost = sil / ref  +  edge_weight * edge  +  penetration_weight * pen  +  prior_weight * prior
 
 - ``sil``: eq. 5 of the paper averaged over the views with a mask, computed by
   :class:`scapecap.render.cost.ObservedSilhouettes` on silhouettes rendered by
@@ -17,7 +17,10 @@ For a batch of states (pose, T) of the :class:`~scapecap.track.model.CylinderBod
   ``max(0, 1 - d / d0)^2`` summed, with ``d`` the distance between the two cone axes and
   ``d0 = min(r_i + r_j, d_rest)`` (mean radii; ``d_rest`` the pair's distance in the rest pose,
   so the rest pose has no penalty).
-- The joint limits (the prior) are the box the annealed search stays in (uniform inside).
+- ``prior``: the joint limits are the box the annealed search stays in; inside it a weak
+  quadratic pull towards a neutral standing pose, ``sum_i ((q_i - q0_i) / range_i)^2`` over the
+  limb and head angles (weight ``prior_weight``), decides between poses the silhouettes cannot
+  tell apart (e.g. a forearm in front of the torso or hanging beside it).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ EDGE_BAND_PX = 4
 #: Default weights of the edge and interpenetration terms.
 EDGE_WEIGHT = 0.2
 PENETRATION_WEIGHT = 3.0
+PRIOR_WEIGHT = 0.5
 #: Decimals the total cost is rounded to (reproducibility, see TrackCost.costs).
 COST_DECIMALS = 7
 
@@ -96,6 +100,26 @@ def penetration(segments: np.ndarray, pairs: np.ndarray, d0: np.ndarray) -> np.n
     return np.sum(np.maximum(0.0, 1.0 - d / d0) ** 2, axis=1)
 
 
+def neutral_pose() -> np.ndarray:
+    """(P,) the prior's neutral pose: rest, elbows a little bent."""
+    q = np.zeros(sk.N_POSE)
+    for side in ("l", "r"):
+        q[sk.pose_index(f"{side}_elbow_flex")] = -0.4
+    return q
+
+
+def prior_mask() -> np.ndarray:
+    """(P,) bool: angles under the prior (limbs and head; not the root and torso)."""
+    return np.array([not (n.startswith("root_") or n.startswith("torso_")) for n in sk.POSE_NAMES])
+
+
+def pose_prior(poses: np.ndarray) -> np.ndarray:
+    """(N,) weak prior ``sum ((q - q0) / range)^2`` of poses (N, P) (module docstring)."""
+    lim = sk.pose_limits()
+    z = (np.asarray(poses)[:, : sk.N_POSE] - neutral_pose()) / (lim[:, 1] - lim[:, 0])
+    return np.sum(np.where(prior_mask(), z * z, 0.0), axis=1)
+
+
 def edge_distance_map(frame: np.ndarray, camera, scaled_camera, observed_mask: np.ndarray) -> np.ndarray:
     """(H, W) float32 distance (working-image pixels, clipped) to the frame's edges near the subject.
 
@@ -136,7 +160,7 @@ class TrackCost:
     cameras : list of Camera, full resolution.
     scale : float, working image scale (e.g. 0.25 for 640x480 cameras -> 160x120).
     a : float, eq. 5 weight of the model-outside-silhouette term.
-    edge_weight, penetration_weight : float
+    edge_weight, penetration_weight, prior_weight : float
     backend : renderer backend ('auto', 'gl', 'cpu').
     undistort : bool, undistort observed masks and frames with the cameras' lens model.
 
@@ -145,13 +169,14 @@ class TrackCost:
 
     def __init__(self, body: CylinderBody, cameras, scale: float = 0.25, a: float = DEFAULT_A,
                  edge_weight: float = EDGE_WEIGHT, penetration_weight: float = PENETRATION_WEIGHT,
-                 backend: str = "auto", undistort: bool = True):
+                 prior_weight: float = PRIOR_WEIGHT, backend: str = "auto", undistort: bool = True):
         self.body = body
         self.cameras = list(cameras)
         self.scale = float(scale)
         self.a = float(a)
         self.edge_weight = float(edge_weight)
         self.penetration_weight = float(penetration_weight)
+        self.prior_weight = float(prior_weight)
         self.undistort = undistort
         self.renderer = SilhouetteRenderer(self.cameras, body.faces, scale=scale, backend=backend)
         self.pairs, self.d0 = penetration_pairs(body)
@@ -190,7 +215,7 @@ class TrackCost:
         return self.renderer.render_batch(v, views=self.views)
 
     def terms(self, states):
-        """(sil / ref, edge, pen) arrays (N,) each."""
+        """(sil / ref, edge, pen, prior) arrays (N,) each."""
         if self.observed is None:
             raise RuntimeError("call set_frame() first")
         states = np.atleast_2d(states)
@@ -207,14 +232,15 @@ class TrackCost:
                 edge[n] = np.mean(vals)
         pen = penetration(self.body.segments(states), self.pairs, self.d0)
         self.evaluations += len(states)
-        return sil, edge, pen
+        return sil, edge, pen, pose_prior(states)
 
     def costs(self, states) -> np.ndarray:
         """(N,) total cost of states (N, D)."""
-        sil, edge, pen = self.terms(states)
+        sil, edge, pen, prior = self.terms(states)
         # rounded: numpy's SIMD sums in the silhouette cost can differ in the last bits from run to
         # run (buffer alignment); rounding keeps the search reproducible for a seed
-        return np.round(sil + self.edge_weight * edge + self.penetration_weight * pen, COST_DECIMALS)
+        total = sil + self.edge_weight * edge + self.penetration_weight * pen + self.prior_weight * prior
+        return np.round(total, COST_DECIMALS)
 
     def precision_recall(self, state) -> dict:
         """Silhouette precision / recall of one state at the working scale (see ObservedSilhouettes)."""

@@ -11,7 +11,6 @@ tracker continues from the last of them (same seed, same numbers as an uninterru
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
@@ -24,7 +23,7 @@ from scapecap.io.take import Take
 from scapecap.render.cost import ObservedSilhouettes
 from scapecap.render.silhouette import SilhouetteRenderer
 from scapecap.track import output
-from scapecap.track.model import N_POSE, STATE_DIM
+from scapecap.track.model import N_POSE
 from scapecap.track.tracker import FrameResult, Tracker, TrackSettings, track_frames
 
 CYLINDERS_JSON = "cylinders.json"
@@ -72,7 +71,7 @@ def read_init_pose(path) -> np.ndarray:
 def _read_rgb(take: Take, frame: str):
     out, any_rgb = [], False
     for cam in take.camera_names:
-        if take.has_rgb(cam) and (take.frame_path(cam, frame) is not None or cam in take._videos):
+        if take.has_rgb(cam):
             try:
                 out.append(take.read_frame(cam, frame))
                 any_rgb = True
@@ -83,7 +82,7 @@ def _read_rgb(take: Take, frame: str):
     return out if any_rgb else None
 
 
-def _load_existing(path: Path, frame_names):
+def _load_existing(path: Path):
     if not path.is_file():
         return {}
     try:
@@ -132,7 +131,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     json_path = out_dir / CYLINDERS_JSON
     init_state = read_init_pose(init_pose) if init_pose else None
 
-    existing = {} if force else _load_existing(json_path, names)
+    existing = {} if force else _load_existing(json_path)
     if existing and existing.get("cameras") != take.camera_names:
         existing = {}
     done = {r["frame"]: r for r in existing.get("frames", [])} if existing else {}

@@ -10,7 +10,9 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    thin-axis pair) with the rest pose, then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and from its front/back twin, then of all angles;
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
-   centroid's motion) and run one annealed search (``layers`` layers of ``particles``);
+   centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
+   into root/torso, each leg, arms and head, then all; the first particle set also holds
+   :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped);
 4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs,
    or the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from
    the hull and keep whichever of the two estimates costs less.
@@ -43,6 +45,39 @@ TRANSLATION_DOFS = [N_POSE, N_POSE + 1, N_POSE + 2]
 LEG_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("hip", "knee", "ankle")]
 ARM_HEAD_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("shoulder", "elbow", "wrist")
                  or n.startswith("head_")]
+def _limb(side: str, joints) -> list:
+    return [i for i, n in enumerate(sk.POSE_NAMES) if n.startswith(side + "_") and n.split("_")[1] in joints]
+
+
+#: DOFs of each limb, for the limb-reset hypotheses of a tracked frame.
+LIMBS = {f"{side}_{kind}": _limb(side, joints) for side in ("l", "r")
+         for kind, joints in (("arm", ("shoulder", "elbow", "wrist")), ("leg", ("hip", "knee", "ankle")))}
+#: Pose of a limb in the limb-reset hypotheses: rest, elbows a little bent.
+LIMB_NEUTRAL = {sk.pose_index(f"{side}_elbow_flex"): -0.4 for side in ("l", "r")}
+
+
+def limb_hypotheses(state: np.ndarray) -> np.ndarray:
+    """(K, D) variants of a state that may get a stuck limb out of a wrong minimum.
+
+    Each limb set to neutral; each limb copied from its mirror limb (same angles = mirror pose);
+    the two arms swapped; the two legs swapped.
+    """
+    out = []
+    for name, dofs in LIMBS.items():
+        v = state.copy()
+        v[dofs] = [LIMB_NEUTRAL.get(i, 0.0) for i in dofs]
+        out.append(v)
+        other = LIMBS[("r" if name[0] == "l" else "l") + name[1:]]
+        v = state.copy()
+        v[dofs] = state[other]
+        out.append(v)
+    for kind in ("arm", "leg"):
+        v = state.copy()
+        v[LIMBS[f"l_{kind}"]], v[LIMBS[f"r_{kind}"]] = state[LIMBS[f"r_{kind}"]], state[LIMBS[f"l_{kind}"]]
+        out.append(v)
+    return np.array(out)
+
+
 #: Partitioned search (Deutscher & Reid): DOF groups searched in turn, and their shares of the layers.
 STAGES = ((ROOT_DOFS + TORSO_DOFS + TRANSLATION_DOFS, 0.25),
           ([i for i in LEG_DOFS if sk.POSE_NAMES[i].startswith("l_")], 0.15),
@@ -71,7 +106,7 @@ class TrackSettings:
     headings : orientations tried by the heading search.
     jump_factor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
-    edge_weight, penetration_weight : see :mod:`scapecap.track.cost`.
+    edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
     """
 
     particles: int = 150
@@ -92,6 +127,7 @@ class TrackSettings:
     scale_to_subject: bool = True
     edge_weight: float = 0.2
     penetration_weight: float = 3.0
+    prior_weight: float = 0.5
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -172,7 +208,8 @@ class Tracker:
             scale = min(1.0, WORK_WIDTH_PX / max(c.width for c in self.cameras))
         self.work_scale = float(scale)
         self.cost = TrackCost(self.body, self.cameras, scale=self.work_scale, edge_weight=settings.edge_weight,
-                              penetration_weight=settings.penetration_weight, backend=backend, undistort=undistort)
+                              penetration_weight=settings.penetration_weight, prior_weight=settings.prior_weight,
+                              backend=backend, undistort=undistort)
         lo, hi = self.body.state_bounds()
         lo[ROOT_TWIST], hi[ROOT_TWIST] = -np.inf, np.inf
         self.lower, self.upper = lo, hi
@@ -203,8 +240,10 @@ class Tracker:
         return AnnealedSearch(self.lower, self.upper, scale=np.ones(STATE_DIM), particles=particles, layers=layers,
                               noise=sigma, decay=self.settings.decay, survival=self.settings.survival)
 
-    def _run(self, start, sigma, particles, layers, rng, staged: bool = True):
+    def _run(self, start, sigma, particles, layers, rng, staged: bool = True, extra=None):
         """Annealed search from a state (D,); partitioned into ``STAGES`` when ``staged``.
+
+        ``extra`` (K, D): further start hypotheses put into the first particle set.
 
         Returns (best state, its cost, evaluations).
         """
@@ -222,7 +261,13 @@ class Tracker:
                 else:
                     sg = 0.35 * sigma
                 plan.append((sg, max(1, int(round(share * layers)))))
-        particles_set, costs = np.asarray(start, dtype=np.float64), None
+        start = np.asarray(start, dtype=np.float64)
+        if start.ndim == 1 and extra is not None and len(extra):
+            start_set = self._search(sigma, particles, 1).initial_particles(start, rng)
+            k = min(len(extra), particles - 1)
+            start_set[1:1 + k] = np.clip(extra[:k], self.lower, self.upper)
+            start = start_set
+        particles_set, costs = start, None
         best, best_cost, evals = None, np.inf, 0
         for sg, m in plan:
             if not np.any(sg > 0):
@@ -353,7 +398,8 @@ class Tracker:
             start = self.state.copy()
             if not hull.empty and self.hull_centroid is not None:
                 start[N_POSE:N_POSE + 2] += (hull.centroid - self.hull_centroid)[:2]
-            st, cst, ev = self._run(start, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng)
+            st, cst, ev = self._run(start, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng,
+                                    extra=limb_hypotheses(start))
             evals += ev
             if self._lost(st, cst, hull):
                 res.lost = True

@@ -106,3 +106,16 @@ def test_penetration_penalty(body):
     crossed[0, sk.pose_index("l_hip_twist")] = 0.0
     crossed[0, sk.pose_index("r_hip_abd")] = -0.4
     assert penetration(body.segments(crossed), pairs, d0)[0] > 0.05
+
+
+def test_pose_prior():
+    from scapecap.track.cost import neutral_pose, pose_prior
+
+    q = np.zeros((3, STATE_DIM))
+    q[:, : sk.N_POSE] = neutral_pose()
+    q[1, sk.pose_index("root_twist")] = 2.0  # the root is free
+    q[2, sk.pose_index("l_shoulder_flex")] = 1.0
+    p = pose_prior(q)
+    assert p[0] == 0 and p[1] == 0 and p[2] > 0
+    lim = sk.pose_limits()[sk.pose_index("l_shoulder_flex")]
+    np.testing.assert_allclose(p[2], (1.0 / (lim[1] - lim[0])) ** 2)

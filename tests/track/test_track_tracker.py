@@ -108,3 +108,17 @@ def test_lost_track_is_reinitialized_from_the_hull(setup):
     assert any("lost track" in w and "re-initialized" in w for w in res[2].warnings)
     assert _joint_error(body, turned, res[2].state) < 0.12
     assert abs(wrap_angle(res[2].state[sk.pose_index("root_twist")] - turned[sk.pose_index("root_twist")])) < 0.4
+
+
+def test_limb_hypotheses():
+    from scapecap.track.tracker import LIMBS, limb_hypotheses
+
+    state = np.random.default_rng(0).normal(0, 0.3, sk.N_POSE + 3)
+    h = limb_hypotheses(state)
+    assert h.shape == (10, sk.N_POSE + 3)
+    legs_swapped = h[-1]
+    np.testing.assert_array_equal(legs_swapped[LIMBS["l_leg"]], state[LIMBS["r_leg"]])
+    np.testing.assert_array_equal(legs_swapped[LIMBS["r_leg"]], state[LIMBS["l_leg"]])
+    untouched = np.setdiff1d(np.arange(state.size), LIMBS["l_leg"] + LIMBS["r_leg"])
+    np.testing.assert_array_equal(legs_swapped[untouched], state[untouched])
+    assert np.all(h[0][LIMBS["l_arm"]][[0, 1, 2]] == 0)
