@@ -8,7 +8,9 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    search below, scale and radius factor are refined on a small grid by the cost), put the pelvis
    above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
    thin-axis pair) with the rest pose, then a broad annealed search of the root and torso
-   (limbs at rest) from the best heading and from its front/back twin, then of all angles;
+   (limbs at rest) from the best heading and the three at right angles to it, then of all angles
+   from the best two of those, then a search from the winner's front/back twin
+   (:func:`mirror_state`); the lowest cost wins;
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
@@ -76,6 +78,18 @@ def limb_hypotheses(state: np.ndarray) -> np.ndarray:
         v[LIMBS[f"l_{kind}"]], v[LIMBS[f"r_{kind}"]] = state[LIMBS[f"r_{kind}"]], state[LIMBS[f"l_{kind}"]]
         out.append(v)
     return np.array(out)
+
+
+def mirror_state(state: np.ndarray) -> np.ndarray:
+    """The front/back twin of a state: turned by pi, left and right limbs swapped, the torso's and
+    head's sideways lean and twist negated (a pose that casts nearly the same silhouettes)."""
+    v = state.copy()
+    v[ROOT_TWIST] = wrap_angle(v[ROOT_TWIST] + np.pi)
+    for kind in ("arm", "leg"):
+        v[LIMBS[f"l_{kind}"]], v[LIMBS[f"r_{kind}"]] = state[LIMBS[f"r_{kind}"]], state[LIMBS[f"l_{kind}"]]
+    for n in ("torso_lat", "torso_twist", "head_lat", "head_twist"):
+        v[sk.pose_index(n)] = -state[sk.pose_index(n)]
+    return v
 
 
 #: Partitioned search (Deutscher & Reid): DOF groups searched in turn, and their shares of the layers.
@@ -223,10 +237,11 @@ class Tracker:
         self.recent_costs: list = []
 
     # ------------------------------------------------------------------ sigmas and searches
-    def sigmas(self, frac: float, translation_m: float, dofs=None) -> np.ndarray:
-        """(D,) layer-0 sigma per DOF; DOFs not in ``dofs`` (indices) and frozen DOFs get 0."""
+    def sigmas(self, frac: float, translation_m: float, dofs=None, cap: float | None = None) -> np.ndarray:
+        """(D,) layer-0 sigma per DOF (angles: ``frac`` of the range, at most ``cap``, default
+        ``settings.max_sigma``); DOFs not in ``dofs`` (indices) and frozen DOFs get 0."""
         s = np.zeros(STATE_DIM)
-        s[:N_POSE] = np.clip(frac * self.angle_range, 0.01, self.settings.max_sigma)
+        s[:N_POSE] = np.clip(frac * self.angle_range, 0.01, self.settings.max_sigma if cap is None else cap)
         s[N_POSE:] = translation_m
         s[N_POSE + 2] = 0.5 * translation_m
         s[self.frozen] = 0.0
@@ -319,25 +334,31 @@ class Tracker:
         c = self.cost.costs(cand)
         evals += len(cand)
         h0 = float(cand[int(np.argmin(c)), ROOT_TWIST])
-        # root + torso for the best heading and its twin, then everything
+        # root + torso for the best heading and the three at right angles, then everything
         coarse = self.sigmas(s.init_noise, 0.1, dofs=ROOT_DOFS + TORSO_DOFS + [N_POSE, N_POSE + 1, N_POSE + 2])
         coarse[ROOT_TWIST] = 0.4
         found = []
-        for h in (h0, wrap_angle(h0 + np.pi)):
+        for h in wrap_angle(h0 + np.arange(4) * np.pi / 2):
             start = self.body.join(pose, T)
             start[ROOT_TWIST] = h
-            st, cst, ev = self._run(start, coarse, max(s.init_particles // 2, 20), max(s.init_layers // 2, 2), rng)
+            st, cst, ev = self._run(start, coarse, max(s.init_particles // 3, 20), max(s.init_layers // 2, 2), rng)
             found.append((cst, st))
             evals += ev
         found.sort(key=lambda x: x[0])
         full = self.sigmas(s.init_noise, 0.05)
         full[ROOT_TWIST] = 0.2
         best = None
-        for k, (cst0, st) in enumerate(found):
+        for k, (cst0, st) in enumerate(found[:2]):
             st2, cst, ev = self._run(st, full, s.init_particles, s.init_layers, rng)
             evals += ev
             if best is None or cst < best[1]:
                 best = (st2, cst)
+        # the front/back twin of the winner, limbs already placed
+        st2, cst, ev = self._run(mirror_state(best[0]), self.sigmas(s.noise, s.translation_sigma_m), s.init_particles,
+                                 s.layers, rng)
+        evals += ev
+        if cst < best[1]:
+            best = (st2, cst)
         if fit_size:
             self.sized = True
             cst = self.fit_body_size(best[0])

@@ -1,0 +1,37 @@
+import numpy as np
+
+from scapecap.body import skeleton as sk
+from scapecap.track.model import CylinderBody
+from scapecap.track.synthetic import render_masks, ring_cameras, walking_states
+from scapecap.track.tracker import Tracker, TrackSettings, track_frames, wrap_angle
+
+
+def _joint_error(body, truth, state):
+    return float(np.linalg.norm(body.joints(truth) - body.joints(state), axis=1).mean())
+
+
+def test_lost_track_is_reinitialized_from_the_hull():
+    body = CylinderBody.default()
+    cams = ring_cameras(4, (160, 120))
+    truth = walking_states(body, 2)
+    masks = render_masks(body, cams, truth)
+    turned = truth[1].copy()
+    turned[sk.pose_index("root_twist")] += np.pi / 2  # the subject turned between two frames
+    for side in ("l", "r"):  # and raised the arms
+        turned[sk.pose_index(f"{side}_shoulder_abd")] = 1.2
+        turned[sk.pose_index(f"{side}_elbow_flex")] = -0.6
+    turned[-3:-1] += [0.3, 0.0]
+    m2 = render_masks(body, cams, turned[None])[0]
+    settings = TrackSettings(particles=60, layers=5, init_particles=300, init_layers=12, scale_to_subject=False,
+                             jump_factor=2.0)
+    tr = Tracker(cams, settings, body=body, undistort=False)
+    try:
+        seq = [("000000", list(masks[0]), None), ("000001", list(masks[1]), None), ("000002", list(m2), None)]
+        res = list(track_frames(tr, seq, seed=0, init_state=truth[0]))  # only the re-initialization is broad
+    finally:
+        tr.release()
+    assert not res[1].reinitialized
+    assert res[2].reinitialized and res[2].lost
+    assert any("lost track" in w and "re-initialized" in w for w in res[2].warnings)
+    assert _joint_error(body, turned, res[2].state) < 0.12
+    assert abs(wrap_angle(res[2].state[sk.pose_index("root_twist")] - turned[sk.pose_index("root_twist")])) < 0.4
