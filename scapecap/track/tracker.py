@@ -386,6 +386,8 @@ class Tracker:
         hull = carve(self.cameras, masks, fine=0.03 if self.state is None else 0.04)
         if hull.empty:
             warnings.append(f"frame {frame}: the views' silhouettes do not intersect (visual hull empty)")
+        # one view carves a cone, not a hull: no translation prediction or hull test from it
+        hull_ok = not hull.empty and hull.views >= 2
         res = FrameResult(frame, None, views=views, warnings=warnings)
         evals = 0
         if init_state is not None:
@@ -417,12 +419,12 @@ class Tracker:
                 st, cst = st2, cst2
         else:
             start = self.state.copy()
-            if not hull.empty and self.hull_centroid is not None:
+            if hull_ok and self.hull_centroid is not None:
                 start[N_POSE:N_POSE + 2] += (hull.centroid - self.hull_centroid)[:2]
             st, cst, ev = self._run(start, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng,
                                     extra=limb_hypotheses(start))
             evals += ev
-            if self._lost(st, cst, hull):
+            if self._lost(st, cst, hull if hull_ok else None) and not hull.empty:
                 res.lost = True
                 st2, cst2, ev = self.initialize(hull, rng, start_pose=None)
                 evals += ev
@@ -431,8 +433,8 @@ class Tracker:
                 if cst2 < cst:
                     st, cst = st2, cst2
         self.state = st
-        if not hull.empty:
-            self.hull_centroid = hull.centroid
+        self.hull_centroid = hull.centroid if hull_ok else None
+        if hull_ok:
             res.hull_centroid = [float(x) for x in hull.centroid]
             res.hull_height = hull.height
         self.recent_costs = (self.recent_costs + [cst])[-s.history:]
@@ -444,7 +446,7 @@ class Tracker:
         s = self.settings
         if len(self.recent_costs) >= 2 and cost > s.jump_factor * float(np.median(self.recent_costs)):
             return True
-        if not hull.empty:
+        if hull is not None and not hull.empty:
             pelvis = self.body.forward(state)[1][0]
             if np.linalg.norm(pelvis[:2] - hull.centroid[:2]) > s.hull_distance_m:
                 return True
