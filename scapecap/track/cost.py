@@ -18,7 +18,7 @@ For a batch of states (pose, T) of the :class:`~scapecap.track.model.CylinderBod
   ``d0 = min(r_i + r_j, d_rest)`` (mean radii; ``d_rest`` the pair's distance in the rest pose,
   so the rest pose has no penalty).
 - ``prior``: the joint limits are the box the annealed search stays in; inside it a weak
-  quadratic pull towards a neutral standing pose, ``sum_i ((q_i - q0_i) / range_i)^2`` over the
+  quadratic pull towards a neutral standing pose (arms hanging), ``sum_i ((q_i - q0_i) / range_i)^2`` over the
   limb and head angles (weight ``prior_weight``), decides between poses the silhouettes cannot
   tell apart (e.g. a forearm in front of the torso or hanging beside it).
 """
@@ -100,11 +100,15 @@ def penetration(segments: np.ndarray, pairs: np.ndarray, d0: np.ndarray) -> np.n
     return np.sum(np.maximum(0.0, 1.0 - d / d0) ** 2, axis=1)
 
 
+#: Shoulder abduction of relaxed, hanging arms (the rest pose is an A-pose, arms ~0.8 rad out).
+HANGING_ARM_ABD = -0.5
+
+
 def neutral_pose() -> np.ndarray:
-    """(P,) the prior's neutral pose: rest, elbows a little bent."""
+    """(P,) the prior's neutral pose: standing, arms hanging relaxed (elbows as in the rest pose)."""
     q = np.zeros(sk.N_POSE)
     for side in ("l", "r"):
-        q[sk.pose_index(f"{side}_elbow_flex")] = -0.4
+        q[sk.pose_index(f"{side}_shoulder_abd")] = HANGING_ARM_ABD
     return q
 
 

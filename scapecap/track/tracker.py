@@ -7,7 +7,7 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    *initialize* -- scale the cylinder body to the hull's height (first time only; after the
    search below, scale and radius factor are refined on a small grid by the cost), put the pelvis
    above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
-   thin-axis pair) with the rest pose, then a broad annealed search of the root and torso
+   thin-axis pair) in the neutral pose (arms hanging), then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and the three at right angles to it, then of all angles
    from the best two of those, then a search from the winner's front/back twin
    (:func:`mirror_state`); the lowest cost wins;
@@ -36,7 +36,7 @@ import numpy as np
 
 from scapecap.body import skeleton as sk
 from scapecap.fit.anneal import AnnealedSearch
-from scapecap.track.cost import TrackCost
+from scapecap.track.cost import TrackCost, neutral_pose
 from scapecap.track.model import FROZEN_DOFS, N_POSE, STATE_DIM, CylinderBody
 from scapecap.track.visual_hull import carve, heading_candidates
 
@@ -54,8 +54,8 @@ def _limb(side: str, joints) -> list:
 #: DOFs of each limb, for the limb-reset hypotheses of a tracked frame.
 LIMBS = {f"{side}_{kind}": _limb(side, joints) for side in ("l", "r")
          for kind, joints in (("arm", ("shoulder", "elbow", "wrist")), ("leg", ("hip", "knee", "ankle")))}
-#: Pose of a limb in the limb-reset hypotheses: rest, elbows a little bent.
-LIMB_NEUTRAL = {sk.pose_index(f"{side}_elbow_flex"): -0.4 for side in ("l", "r")}
+#: Pose of a limb in the limb-reset hypotheses: the prior's neutral pose (arms hanging).
+LIMB_NEUTRAL = neutral_pose()
 
 
 def limb_hypotheses(state: np.ndarray) -> np.ndarray:
@@ -67,7 +67,7 @@ def limb_hypotheses(state: np.ndarray) -> np.ndarray:
     out = []
     for name, dofs in LIMBS.items():
         v = state.copy()
-        v[dofs] = [LIMB_NEUTRAL.get(i, 0.0) for i in dofs]
+        v[dofs] = LIMB_NEUTRAL[dofs]
         out.append(v)
         other = LIMBS[("r" if name[0] == "l" else "l") + name[1:]]
         v = state.copy()
@@ -111,7 +111,8 @@ class TrackSettings:
     """Tracker settings (defaults tuned for 3-4 views of 640x480).
 
     particles, layers : the per-frame annealed search.
-    init_particles, init_layers : the broad search of an initialization.
+    init_particles, init_layers : the broad search of an initialization; init_restarts : how many
+        independent initializations are run (the lowest cost wins).
     noise : diffusion sigma at layer 0 as a fraction of each angle's range (capped at ``max_sigma``).
     init_noise : the same for initializations.
     translation_sigma_m : diffusion sigma of T at layer 0 (frame to frame), meters.
@@ -127,6 +128,7 @@ class TrackSettings:
     layers: int = 8
     init_particles: int = 300
     init_layers: int = 12
+    init_restarts: int = 2
     noise: float = 0.06
     init_noise: float = 0.2
     max_sigma: float = 0.3
@@ -319,12 +321,28 @@ class Tracker:
         return best[0]
 
     def initialize(self, hull, rng, start_pose=None):
-        """Broad search from the visual hull (module docstring, step 2). Returns (state, cost, evaluations)."""
+        """Broad search from the visual hull (module docstring, step 2), ``init_restarts`` times
+        from independent draws; the lowest cost wins. Returns (state, cost, evaluations)."""
         s = self.settings
         fit_size = s.scale_to_subject and not self.sized and not hull.empty
         if fit_size:
             self.set_body_scale(float(np.clip(hull.height / self.base_body.height, 0.8, 1.25)))
-        pose = np.zeros(N_POSE) if start_pose is None else np.array(start_pose, dtype=np.float64)
+        best, evals = None, 0
+        for _ in range(max(1, s.init_restarts)):
+            st, cst, ev = self._initialize_once(hull, rng, start_pose)
+            evals += ev
+            if best is None or cst < best[1]:
+                best = (st, cst)
+        if fit_size:
+            self.sized = True
+            cst = self.fit_body_size(best[0])
+            evals += len(SIZE_GRID) * len(WIDTH_GRID)
+            best = (best[0], cst)
+        return best[0], best[1], evals
+
+    def _initialize_once(self, hull, rng, start_pose=None):
+        s = self.settings
+        pose = neutral_pose() if start_pose is None else np.array(start_pose, dtype=np.float64)
         T = self.body.translation_for(hull.centroid[:2])
         evals = 0
         # heading search over orientations, rest pose
@@ -359,11 +377,6 @@ class Tracker:
         evals += ev
         if cst < best[1]:
             best = (st2, cst)
-        if fit_size:
-            self.sized = True
-            cst = self.fit_body_size(best[0])
-            evals += len(SIZE_GRID) * len(WIDTH_GRID)
-            best = (best[0], cst)
         return best[0], best[1], evals
 
     # ------------------------------------------------------------------ per frame

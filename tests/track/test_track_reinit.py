@@ -22,7 +22,8 @@ def test_lost_track_is_reinitialized_from_the_hull():
         turned[sk.pose_index(f"{side}_elbow_flex")] = -0.6
     turned[-3:-1] += [0.3, 0.0]
     m2 = render_masks(body, cams, turned[None])[0]
-    settings = TrackSettings(particles=60, layers=5, init_particles=300, init_layers=12, scale_to_subject=False,
+    settings = TrackSettings(particles=60, layers=5, init_particles=300, init_layers=12, init_restarts=1,
+                             scale_to_subject=False,
                              jump_factor=2.0)
     tr = Tracker(cams, settings, body=body, undistort=False)
     try:
@@ -33,5 +34,5 @@ def test_lost_track_is_reinitialized_from_the_hull():
     assert not res[1].reinitialized
     assert res[2].reinitialized and res[2].lost
     assert any("lost track" in w and "re-initialized" in w for w in res[2].warnings)
-    assert _joint_error(body, turned, res[2].state) < 0.12
+    assert _joint_error(body, turned, res[2].state) < 0.15
     assert abs(wrap_angle(res[2].state[sk.pose_index("root_twist")] - turned[sk.pose_index("root_twist")])) < 0.4

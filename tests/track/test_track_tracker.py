@@ -6,7 +6,8 @@ from scapecap.track.model import CylinderBody
 from scapecap.track.synthetic import render_masks, ring_cameras, walking_states
 from scapecap.track.tracker import Tracker, TrackSettings, track_frames, usable_views, wrap_angle
 
-FAST = TrackSettings(particles=80, layers=6, init_particles=300, init_layers=12, scale_to_subject=False)
+FAST = TrackSettings(particles=80, layers=6, init_particles=300, init_layers=12, init_restarts=1,
+                     scale_to_subject=False)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +57,8 @@ def test_start_pose_given(setup):
 
 
 def test_same_seed_same_result(setup):
-    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, headings=4, scale_to_subject=False)
+    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, init_restarts=1, headings=4,
+                          scale_to_subject=False)
     a = _track(setup, small, seed=3, frames=2)
     b = _track(setup, small, seed=3, frames=2)
     c = _track(setup, small, seed=4, frames=2)
@@ -77,7 +79,8 @@ def test_missing_views_are_reported_and_skipped(setup):
     assert any("frame 000007: camera cam1: mask missing" in w for w in warnings)
     assert any("frame 000007: camera cam2: empty mask" in w for w in warnings)
     assert any("camera cam3" in w and "partly outside" in w for w in warnings)
-    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, headings=4, scale_to_subject=False)
+    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, init_restarts=1, headings=4,
+                          scale_to_subject=False)
     tr = Tracker(cams, small, body=body, undistort=False)
     try:
         r = tr.step("000000", [None] * 4, None, np.random.default_rng(0))
@@ -100,4 +103,6 @@ def test_limb_hypotheses():
     np.testing.assert_array_equal(legs_swapped[LIMBS["r_leg"]], state[LIMBS["l_leg"]])
     untouched = np.setdiff1d(np.arange(state.size), LIMBS["l_leg"] + LIMBS["r_leg"])
     np.testing.assert_array_equal(legs_swapped[untouched], state[untouched])
-    assert np.all(h[0][LIMBS["l_arm"]][[0, 1, 2]] == 0)
+    from scapecap.track.cost import neutral_pose
+
+    np.testing.assert_array_equal(h[0][LIMBS["l_arm"]], neutral_pose()[LIMBS["l_arm"]])
