@@ -8,6 +8,7 @@ worker builds each camera's background model once and reads videos sequentially.
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -272,6 +273,15 @@ def _run_task(task):
     return _mog2_camera(cam, frames) if kind == "mog2" else _horprasert_chunk(cam, frames)
 
 
+def _pool_context():
+    """Workers come from a fork server, not a fork of this process: forking a process that runs
+    other threads (an EGL renderer, OpenCV's pool) can deadlock the children. The server
+    imports this module once, so each worker starts in milliseconds."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["scapecap.background.subtract"])
+    return ctx
+
+
 def _chunks(take: Take, frames: list[str], options: Options, jobs: int) -> list[tuple]:
     if options.method == "mog2":
         return [("mog2", cam, list(frames)) for cam in take.camera_names]
@@ -292,7 +302,9 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
     options : Options
     masks_dir : path, optional (default ``<take>/masks``)
     jobs : int
-        Worker processes; 1 runs in this process.
+        Worker processes; 1 runs in this process. Workers come from a fork server (see
+        ``_pool_context``), so a script that calls this with ``jobs > 1`` needs the usual
+        ``if __name__ == "__main__":`` guard.
     force : bool
         Recompute masks that exist already.
     progress : callable(n_done: int), optional
@@ -324,7 +336,7 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
             _WORKER.clear()
             take.close()
     else:
-        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context(), initializer=_init_worker,
                                  initargs=(take, options, masks_dir, force)) as pool:
             for r in pool.map(_run_task, tasks):
                 results += r
