@@ -33,6 +33,8 @@ _D = Thresholds()
 @click.option("--sigma", type=float, default=None, help="Sensor noise std dev, grey levels (default: estimated from the plates).")
 @click.option("--sigma-floor", type=float, default=_D.sigma_floor, show_default=True, help="Lower bound of the noise spread, grey levels.")
 @click.option("--ncc", type=float, default=_D.ncc, show_default=True, help="Texture correlation below which a shadow candidate is foreground (0: off).")
+@click.option("--cd-local", type=float, default=_D.cd_local, show_default=True,
+              help="RMS chromaticity distortion around a shadow candidate above which it is foreground (0: off).")
 @click.option("--median", type=int, default=_D.median, show_default=True, help="Median filter size (odd; 1: off).")
 @click.option("--open-px", type=int, default=_D.open_px, show_default=True, help="Opening radius, pixels.")
 @click.option("--close-px", type=int, default=_D.close_px, show_default=True, help="Closing radius, pixels.")
@@ -40,7 +42,7 @@ _D = Thresholds()
 @click.option("--keep-fraction", type=float, default=_D.keep_fraction, show_default=True, help="Keep components of at least this fraction of the largest.")
 @click.option("--min-area", type=int, default=_D.min_area, show_default=True, help="Drop components smaller than this, pixels.")
 def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_dir, calibration, cd, shadow_low,
-            highlight_high, sigma, sigma_floor, ncc, median, open_px, close_px, max_hole, keep_fraction, min_area):
+            highlight_high, sigma, sigma_floor, ncc, cd_local, median, open_px, close_px, max_hole, keep_fraction, min_area):
     """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
 
     Frames come from frames/<cam>/ or videos/<cam>.mp4, clean plates from background/<cam>.png
@@ -54,7 +56,8 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     try:
         thresholds = Thresholds(cd=cd, shadow_low=shadow_low, highlight_high=highlight_high, sigma_floor=sigma_floor,
                                 median=median, open_px=open_px, close_px=close_px, max_hole=max_hole,
-                                keep_fraction=keep_fraction, min_area=min_area, ncc=ncc).validated()
+                                keep_fraction=keep_fraction, min_area=min_area, ncc=ncc,
+                                cd_local=cd_local).validated()
     except ValueError as e:
         raise InputError(f"threshold option: {e}") from None
     take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)

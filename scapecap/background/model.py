@@ -70,6 +70,11 @@ class Thresholds:
         shadow keeps the plate's texture, so a candidate whose local normalised cross-correlation
         with the plate is below ``ncc`` is foreground (a body part of the background's hue).
         0 disables the test.
+    cd_local : float
+        Shadow and highlight candidates whose chromaticity distortion, RMS over the window's
+        non-foreground pixels (``ncc_window``), exceeds this are foreground: a dark body part
+        of nearly the background's hue has a small but consistent ``CD``, a real shadow only
+        noise (RMS about 1.4). 0 disables the test.
     gain : bool
         Divide ``alpha`` by its median over the image first (global exposure flicker), so that
         ``shadow_low``, ``highlight_high`` and ``bg_band`` are relative to the frame's exposure.
@@ -91,8 +96,9 @@ class Thresholds:
     max_hole: float = 0.01
     keep_fraction: float = 0.05
     min_area: int = 50
-    ncc: float = 0.5
+    ncc: float = 0.0
     gain: bool = True
+    cd_local: float = 2.0
     ncc_window: int = 5
     texture: float = 2.5
 
@@ -313,6 +319,28 @@ class Classifier:
         np.maximum(cd2, 0, out=cd2)
         return alpha, np.sqrt(cd2)
 
+    def _local_mean(self, values, ys, xs, fg):
+        """Mean of ``values`` ((H, W) float32) over the non-foreground pixels of the
+        ``ncc_window`` window around each pixel ``(ys, xs)``, from integral images over the
+        pixels' bounding box; 0 where fewer than a third of the window is left."""
+        r = self.t.ncc_window // 2
+        h, w = values.shape
+        cy0, cy1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
+        cx0, cx1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
+        crop = (slice(cy0, cy1), slice(cx0, cx1))
+        wgt = (~fg[crop]).astype(np.float32)
+        y0, y1 = np.maximum(ys - r, 0) - cy0, np.minimum(ys + r + 1, h) - cy0
+        x0, x1 = np.maximum(xs - r, 0) - cx0, np.minimum(xs + r + 1, w) - cx0
+
+        def box(img):
+            S = cv2.integral(img, sdepth=cv2.CV_64F)
+            return S[y1, x1] - S[y0, x1] - S[y1, x0] + S[y0, x0]
+
+        n = box(wgt)
+        mean = box(np.maximum(values[crop], 0) * wgt) / np.maximum(n, 1.0)
+        mean[n < (self.t.ncc_window ** 2) / 3.0] = 0.0
+        return mean
+
     def _ncc(self, f, ys, xs, fg=None):
         """Normalised cross-correlation of the frame's and the plate's grey levels in the window
         around each pixel ``(ys, xs)``: ``(mean(I E) - mean(I) mean(E)) / (sd_I sd_E)``, from
@@ -372,6 +400,12 @@ class Classifier:
             ys, xs = np.nonzero(test)
             if ys.size:
                 lost = self._ncc(f, ys, xs, fg) < t.ncc  # NaN (too little context): kept
+                fg[ys[lost], xs[lost]] = True
+                cand[ys[lost], xs[lost]] = False
+        if t.cd_local > 0:
+            ys, xs = np.nonzero(cand)
+            if ys.size:
+                lost = self._local_mean(cd2, ys, xs, fg) > t.cd_local * t.cd_local
                 fg[ys[lost], xs[lost]] = True
                 cand[ys[lost], xs[lost]] = False
         shadow = cand & (alpha < 1.0)

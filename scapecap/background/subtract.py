@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
+import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -274,9 +275,13 @@ def _run_task(task):
 
 
 def _pool_context():
-    """Workers come from a fork server, not a fork of this process: forking a process that runs
-    other threads (an EGL renderer, OpenCV's pool) can deadlock the children. The server
-    imports this module once, so each worker starts in milliseconds."""
+    """How workers start: a fork of this process, the fastest, unless an OpenGL renderer may be
+    running here (moderngl imported, e.g. ``scapecap synth`` ran in the same process): forking a
+    process whose driver threads hold locks deadlocks the children, so the workers then come
+    from a fork server, which imports this module once (and re-imports the main script: a
+    script needs the usual ``if __name__ == "__main__":`` guard in that case)."""
+    if "moderngl" not in sys.modules:
+        return multiprocessing.get_context("fork")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["scapecap.background.subtract"])
     return ctx
@@ -302,9 +307,8 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
     options : Options
     masks_dir : path, optional (default ``<take>/masks``)
     jobs : int
-        Worker processes; 1 runs in this process. Workers come from a fork server (see
-        ``_pool_context``), so a script that calls this with ``jobs > 1`` needs the usual
-        ``if __name__ == "__main__":`` guard.
+        Worker processes; 1 runs in this process. Workers are forked, or come from a fork
+        server when an OpenGL renderer may run in this process (see ``_pool_context``).
     force : bool
         Recompute masks that exist already.
     progress : callable(n_done: int), optional

@@ -141,3 +141,21 @@ def test_clean_mask_removes_specks_keeps_largest_fills_small_holes():
     assert fill_small_holes(big_hole, 0.01)[50, 50] == 0
     assert fill_small_holes(big_hole, 0.5)[50, 50] == 255
     assert keep_largest(np.zeros((5, 5), np.uint8), 0.1, 1).sum() == 0
+
+
+def test_local_cd_catches_dark_part_of_nearly_the_same_hue():
+    rng = np.random.default_rng(6)
+    h, w = 60, 80
+    E = np.array([100.0, 120.0, 140.0])
+    plate = np.clip(np.round(E + rng.normal(0, 2.0, (h, w, 3))), 0, 255).astype(np.uint8)
+    model = fit_background_model([plate], sigma=2.0)
+    frame = np.broadcast_to(E, (h, w, 3)).copy()
+    frame[:, :30] *= 0.6  # a shadow
+    # a dark object whose colour is off the background's hue by about 2 noise spreads (2.8 levels)
+    frame[20:40, 45:70] = E * 0.6 + np.array([4.5, -4.5, 0.5])
+    frame = np.clip(np.round(frame + rng.normal(0, 2.0, frame.shape)), 0, 255).astype(np.uint8)
+    fg_off, sh_off, _ = classify(model, frame, Thresholds(cd_local=0))
+    fg_on, sh_on, _ = classify(model, frame, Thresholds(cd_local=2.0))
+    assert fg_off[22:38, 47:68].mean() < 0.5
+    assert fg_on[22:38, 47:68].mean() > 0.9
+    assert fg_on[:, 3:27].mean() < 0.03 and sh_on[:, 3:27].mean() > 0.95
