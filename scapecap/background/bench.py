@@ -41,9 +41,9 @@ def _shadow_fg(root, results) -> float | None:
 
 
 def _cpu_seconds() -> float:
-    """CPU time of this process and its finished children (the pool's workers), seconds."""
-    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    """CPU time of this process, seconds (the workers report theirs per camera-frame)."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    return me.ru_utime + me.ru_stime
 
 
 def _run(root, method, jobs, **kw):
@@ -52,7 +52,7 @@ def _run(root, method, jobs, **kw):
     t0, c0 = time.perf_counter(), _cpu_seconds()
     results = subtract_take(take, options=Options(method=method, **kw), masks_dir=out, jobs=jobs, force=True)
     dt = time.perf_counter() - t0
-    _run.cpu = _cpu_seconds() - c0
+    _run.cpu = _cpu_seconds() - c0 + sum(r.cpu_s for r in results)
     per_cam = {c: float(np.mean([r.iou for r in results if r.camera == c])) for c in take.camera_names}
     return results, dt, per_cam
 

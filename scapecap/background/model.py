@@ -15,10 +15,16 @@ is split into
   with one or a few plates we use the noise spread itself, which is the same normalisation when
   the noise is Gaussian.
 
-A pixel is *foreground* when ``CD > cd`` or ``alpha < shadow_low`` or ``alpha > highlight_high``;
-otherwise it is *shadow* (``alpha < 1 - bg_band``), *highlight* (``alpha > 1 + bg_band``) or
-*background*. Global exposure flicker scales ``alpha`` of every pixel alike and leaves ``CD``
-nearly unchanged, so it is absorbed in the same way.
+Global exposure flicker scales ``alpha`` of every pixel alike and leaves ``CD`` unchanged:
+``alpha`` is divided by its median over the frame first. A pixel is then *foreground* when
+``CD > cd`` or ``alpha < shadow_low`` or ``alpha > highlight_high``; otherwise it is a shadow
+(``alpha < 1 - bg_band``) or highlight (``alpha > 1 + bg_band``) *candidate*, or background.
+Two tests beyond Horprasert et al. then look at a candidate's neighbourhood (the window's pixels
+that are not already foreground, so nothing bleeds in from the person): its RMS ``CD`` above
+``cd_local`` (a dark body part of nearly the background's hue: small but consistent ``CD``;
+a real shadow: noise only), and optionally (``ncc > 0``) the correlation of its texture with
+the plate's (a real shadow keeps the floor's texture). Candidates that pass both are *shadow*
+or *highlight*, never foreground.
 
 The spread ``s`` comes from the plates when there are several (per-pixel variance, smoothed over
 a small window so that a few plates give a stable estimate) and otherwise from a robust
@@ -183,6 +189,8 @@ def estimate_noise_sigma(image: np.ndarray) -> np.ndarray:
     out = []
     for c in range(img.shape[2]):
         r = cv2.filter2D(img[..., c], cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+        if r.size > 40000:
+            r = r[::2, ::2]  # a quarter of the responses is plenty for a median
         out.append(float(np.median(np.abs(r))) / (0.6745 * 6.0))
     return np.array(out)
 
@@ -286,17 +294,21 @@ class Classifier:
         self.denom = (1.0 / inv_denom).astype(np.float32)
         k = self.t.ncc_window
         self.ksize = (k, k)
-        gray = (model.mean @ _GRAY).astype(np.float32)
-        # window means with the window clipped at the image border (as in _ncc)
-        ones = np.ones_like(gray)
-        n = cv2.boxFilter(ones, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        mu = cv2.boxFilter(gray, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT) / n
-        var = np.maximum(cv2.boxFilter(gray * gray, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT) / n - mu * mu, 0)
-        noise = (model.spread @ _GRAY) / np.sqrt(1.0 + 1.0 / model.n_plates)
-        self.textured = (np.sqrt(var) > self.t.texture * noise) if self.t.ncc > 0 else None
-        self.gray_e = gray.astype(np.float32)
-        self.mu_e = mu.astype(np.float32)
-        self.sd_e = np.sqrt(var).astype(np.float32)
+        self.textured = None
+        if self.t.ncc > 0:
+            gray = (model.mean @ _GRAY).astype(np.float32)
+            # window means with the window clipped at the image border (as in _ncc)
+            def bsum(img):
+                return cv2.boxFilter(img, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+            n = bsum(np.ones_like(gray))
+            mu = bsum(gray) / n
+            var = np.maximum(bsum(gray * gray) / n - mu * mu, 0)
+            noise = (model.spread @ _GRAY) / np.sqrt(1.0 + 1.0 / model.n_plates)
+            self.textured = np.sqrt(var) > self.t.texture * noise
+            self.gray_e = gray
+            self.mu_e = mu.astype(np.float32)
+            self.sd_e = np.sqrt(var).astype(np.float32)
 
     def _cd2(self, frame: np.ndarray):
         frame = np.asarray(frame)

@@ -12,6 +12,7 @@ import multiprocessing
 import os
 import sys
 import tempfile
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,7 @@ class FrameResult:
     fg_px: int = -1
     shadow_px: int = -1
     error: str | None = None
+    cpu_s: float = 0.0  # CPU seconds the worker spent on this camera-frame (model building included)
 
 
 def write_mask(path, mask: np.ndarray) -> Path:
@@ -174,6 +176,7 @@ def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
     out = []
     for frame in frames:
         path = Path(masks_dir) / cam / f"{frame}.png"
+        c0 = time.process_time()
         try:
             if path.is_file() and not force:
                 out.append(_kept(take, cam, frame, path))
@@ -185,7 +188,7 @@ def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
             score = _score(take.root, cam, frame, binary)
             write_mask(path, mask)
             out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary)),
-                                   int(np.count_nonzero(shadow & ~binary))))
+                                   int(np.count_nonzero(shadow & ~binary)), cpu_s=time.process_time() - c0))
         except InputError as e:
             out.append(FrameResult(cam, frame, "failed", error=str(e)))
     return out
@@ -250,6 +253,7 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
                 errors[frame] = str(e)
                 yield None
 
+    c0 = time.process_time()
     gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds, sigma=opt.sigma,
                      noise_floor=opt.mog2_noise_floor)
     for frame, mask in zip(frames, gen):
@@ -263,7 +267,9 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
             binary = mask > 0
             score = _score(take.root, cam, frame, binary)
             write_mask(path, mask)
-            out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary))))
+            c1 = time.process_time()
+            out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary)), cpu_s=c1 - c0))
+            c0 = c1
         except InputError as e:
             out.append(FrameResult(cam, frame, "failed", error=str(e)))
     return out
