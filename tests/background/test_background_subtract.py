@@ -218,3 +218,12 @@ def test_parallel_equals_serial(toy, tmp_path):
     for p in sorted((tmp_path / "a").rglob("*.png")):
         q = tmp_path / "b" / p.relative_to(tmp_path / "a")
         np.testing.assert_array_equal(read_mask(p), read_mask(q))
+
+
+def test_truncated_plate_names_file(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    p = root / "background" / "cam1.png"
+    p.write_bytes(p.read_bytes()[:100])
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam1.png" in r.output and "truncated" in r.output
+    assert not (root / "masks").exists()
