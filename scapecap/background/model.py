@@ -65,8 +65,8 @@ class Thresholds:
     close_px : int
         Radius of the morphological closing (bridges gaps), pixels; 0 = none.
     max_hole : float
-        Holes (background regions enclosed by foreground) smaller than this fraction of their
-        component's area are filled; larger ones (e.g. the gap between an arm and the body) stay.
+        Holes (background regions enclosed by foreground) smaller than this fraction of the
+        silhouette's area are filled; larger ones (e.g. the gap between an arm and the body) stay.
     keep_fraction : float
         Connected components smaller than this fraction of the largest are dropped.
     min_area : int
@@ -85,7 +85,7 @@ class Thresholds:
         Divide ``alpha`` by its median over the image first (global exposure flicker), so that
         ``shadow_low``, ``highlight_high`` and ``bg_band`` are relative to the frame's exposure.
     ncc_window : int
-        Side of the correlation window, pixels (odd).
+        Side of the window of the ``cd_local`` and ``ncc`` tests, pixels (odd).
     texture : float
         The plate counts as textured where its local standard deviation (grey) exceeds
         ``texture`` times the noise spread.
