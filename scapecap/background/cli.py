@@ -27,6 +27,8 @@ _D = Thresholds()
               help="Masks folder (default: TAKE/masks).")
 @click.option("--calibration", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Calibration file (default: found in the take or its parent folders).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Accepted like every stage's; this stage is deterministic (no randomness).")
 @click.option("--cd", type=float, default=_D.cd, show_default=True, help="Chromaticity distortion threshold, noise std devs.")
 @click.option("--shadow-low", type=float, default=_D.shadow_low, show_default=True, help="Darkest brightness ratio still taken as shadow.")
 @click.option("--highlight-high", type=float, default=_D.highlight_high, show_default=True, help="Brightest ratio still taken as highlight.")
@@ -41,7 +43,7 @@ _D = Thresholds()
 @click.option("--max-hole", type=float, default=_D.max_hole, show_default=True, help="Fill holes up to this fraction of the silhouette area.")
 @click.option("--keep-fraction", type=float, default=_D.keep_fraction, show_default=True, help="Keep components of at least this fraction of the largest.")
 @click.option("--min-area", type=int, default=_D.min_area, show_default=True, help="Drop components smaller than this, pixels.")
-def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_dir, calibration, cd, shadow_low,
+def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_dir, calibration, seed, cd, shadow_low,
             highlight_high, sigma, sigma_floor, ncc, cd_local, median, open_px, close_px, max_hole, keep_fraction, min_area):
     """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
 
