@@ -57,8 +57,32 @@ def _run(root, method, jobs, **kw):
     return results, dt, per_cam
 
 
+def steady_cpu_ms(root, repeats: int = 2) -> float:
+    """CPU milliseconds per camera-frame in steady state (models built, one process): read the
+    frame, classify, clean up, score against the truth, write the mask."""
+    import cv2
+
+    from scapecap.background.subtract import _horprasert_chunk, _init_worker
+
+    take = Take.open(root)
+    cv2.setNumThreads(1)
+    with tempfile.TemporaryDirectory(prefix="scapecap-bg-steady-") as tmp:
+        _init_worker(take, Options(), Path(tmp), True)
+        for cam in take.camera_names:  # warm-up: build the models
+            _horprasert_chunk(cam, take.frame_names[:1])
+        c0, n = time.process_time(), 0
+        for _ in range(repeats):
+            for cam in take.camera_names:
+                n += len(_horprasert_chunk(cam, take.frame_names))
+        return (time.process_time() - c0) / n * 1e3
+
+
 def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     rows = []
+    ms = steady_cpu_ms(root)
+    rows.append({"name": f"{label}: horprasert steady-state CPU per cam-frame", "value": ms, "unit": "ms", "target": ""})
+    rows.append({"name": f"{label}: horprasert steady-state rate on 2 idle cores (2000 / ms)", "value": 2000.0 / ms,
+                 "unit": "cam-frames/s", "target": ">= 100"})
     results, dt, ious = _run(root, "horprasert", jobs)
     rows.append({"name": f"{label}: horprasert camera-frames/s (jobs={jobs})", "value": len(results) / dt,
                  "unit": "cam-frames/s", "target": ">= 100"})
