@@ -137,7 +137,13 @@ def detect_board(board: Board, image: np.ndarray, min_corner_fraction: float = M
         ok, pts = cv2.findChessboardCornersSB(gray, (nx, ny), flags=flags)
         if not ok or pts is None:
             return None, "no board"
-        corners = _fix_checkerboard_order(gray, pts.reshape(-1, 2).astype(np.float64), nx, ny)
+        pts = pts.reshape(-1, 2).astype(np.float32)
+        grid = pts.reshape(ny, nx, 2)
+        step = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))  # square size, px
+        win = int(np.clip(0.3 * step, 2, 10))
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
+        pts = cv2.cornerSubPix(gray, pts.reshape(-1, 1, 2), (win, win), (-1, -1), crit).reshape(-1, 2)
+        corners = _fix_checkerboard_order(gray, pts.astype(np.float64), nx, ny)
         ids = np.arange(n_all)
     if len(ids) < max(6, int(np.ceil(min_corner_fraction * n_all))):
         return None, f"partial ({len(ids)} of {n_all} corners)"
