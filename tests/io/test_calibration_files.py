@@ -1,0 +1,224 @@
+"""Calibration files: scapecap YAML, Anipose TOML, EasyMocap; round trips, mm detection, malformed files."""
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from scapecap.errors import InputError
+from scapecap.geometry.camera import intrinsics, look_at
+from scapecap.io.calibration import (find_calibration, read_calibration, read_calibration_toml,
+                                     read_calibration_with_metadata, toml_text, write_calibration)
+
+
+def rig():
+    rng = np.random.default_rng(3)
+    cams = []
+    for i, name in enumerate(["cam2", "cam10", "cam1"]):  # order must survive: never sorted
+        a = 2 * np.pi * i / 3
+        eye = [3 * np.cos(a), 3 * np.sin(a), 2.0 + 0.1 * i]
+        K = intrinsics(*rng.uniform(480, 520, 2), *rng.uniform([310, 230], [330, 250]))
+        cams.append(look_at(name, (640, 480), K, eye, (0.1, 0.0, 1.0), dist=rng.normal(0, 0.05, 5)))
+    return cams
+
+
+def assert_same(a, b, exact=False):
+    assert [c.name for c in a] == [c.name for c in b]
+    for x, y in zip(a, b):
+        assert x.size_wh == y.size_wh
+        for f in ("K", "dist", "R", "t"):
+            if exact:
+                np.testing.assert_array_equal(getattr(x, f), getattr(y, f), err_msg=f)
+            else:
+                np.testing.assert_allclose(getattr(x, f), getattr(y, f), rtol=0, atol=1e-12, err_msg=f)
+
+
+def test_yaml_round_trip_exact(tmp_path):
+    cams = rig()
+    p = write_calibration(tmp_path / "calibration.yaml", cams, {"note": "x", "rms": 0.1})
+    back, md = read_calibration_with_metadata(p)
+    assert_same(cams, back, exact=True)
+    assert md == {"note": "x", "rms": 0.1}
+    doc = yaml.safe_load(p.read_text())
+    assert doc["format_version"] == 1 and doc["units"] == "m"
+    assert [c["name"] for c in doc["cameras"]] == ["cam2", "cam10", "cam1"]
+
+
+def test_toml_round_trip(tmp_path):
+    cams = rig()
+    p = write_calibration(tmp_path / "calibration.toml", cams)
+    assert "[cam_0]" in p.read_text()
+    assert_same(cams, read_calibration(p))
+
+
+def test_easymocap_round_trip(tmp_path):
+    cams = rig()
+    write_calibration(tmp_path / "intri.yml", cams)
+    assert (tmp_path / "extri.yml").is_file()
+    assert_same(cams, read_calibration(tmp_path / "intri.yml"))
+    assert_same(cams, read_calibration(tmp_path / "extri.yml"))
+
+
+def test_cross_format_chain(tmp_path):
+    cams = rig()
+    write_calibration(tmp_path / "a.toml", cams)
+    write_calibration(tmp_path / "e" / "intri.yml", read_calibration(tmp_path / "a.toml"))
+    write_calibration(tmp_path / "b.yaml", read_calibration(tmp_path / "e" / "intri.yml"))
+    assert_same(cams, read_calibration(tmp_path / "b.yaml"))
+
+
+def test_easymocap_without_sizes_uses_lookup(tmp_path):
+    cams = rig()
+    write_calibration(tmp_path / "intri.yml", cams)
+    fs = cv2.FileStorage(str(tmp_path / "intri.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("names", [c.name for c in cams])
+    for c in cams:
+        fs.write(f"K_{c.name}", c.K)
+        fs.write(f"dist_{c.name}", c.dist.reshape(1, -1))
+    fs.release()
+    with pytest.raises(InputError, match="image size unknown"):
+        read_calibration(tmp_path / "intri.yml")
+    back = read_calibration(tmp_path / "intri.yml", size_lookup=lambda n: (640, 480))
+    assert_same(cams, back)
+
+
+def test_toml_in_millimetres_detected(tmp_path):
+    cams = rig()
+    text = toml_text([c.replace(t=c.t * 1000) for c in cams])
+    p = tmp_path / "calibration.toml"
+    p.write_text(text)
+    assert_same(cams, read_calibration(p))  # centres ~3000 units from the origin: millimetres
+    as_m, _ = read_calibration_toml(p, units="m")
+    np.testing.assert_allclose(as_m[0].t, cams[0].t * 1000)
+
+
+def test_yaml_in_millimetres(tmp_path):
+    cams = rig()
+    p = write_calibration(tmp_path / "c.yaml", cams)
+    doc = yaml.safe_load(p.read_text())
+    doc["units"] = "mm"
+    for c in doc["cameras"]:
+        c["t"] = [v * 1000 for v in c["t"]]
+    p.write_text(yaml.safe_dump(doc))
+    assert_same(cams, read_calibration(p))
+
+
+def _yaml_doc(tmp_path):
+    p = write_calibration(tmp_path / "calibration.yaml", rig())
+    return p, yaml.safe_load(p.read_text())
+
+
+def _edit(doc, path, value):
+    d = doc
+    for k in path[:-1]:
+        d = d[k]
+    if value is KeyError:
+        del d[path[-1]]
+    else:
+        d[path[-1]] = value
+
+
+@pytest.mark.parametrize("path, value, fragment", [
+    (("cameras", 0, "K"), KeyError, "missing key 'K'"),
+    (("cameras", 0, "R"), KeyError, "missing key 'R'"),
+    (("cameras", 0, "t"), KeyError, "missing key 't'"),
+    (("cameras", 0, "image_size"), KeyError, "missing key 'image_size'"),
+    (("cameras", 0, "name"), KeyError, "cameras[0]: missing key 'name'"),
+    (("cameras",), KeyError, "cameras"),
+    (("format_version",), 3, "format_version"),
+    (("units",), "inch", "units"),
+    (("cameras", 0, "K"), [[500, 0, 320], [0, 500, 240]], "K must be (3, 3)"),
+    (("cameras", 0, "K"), [["a", 0, 320], [0, 500, 240], [0, 0, 1]], "K: not a matrix"),
+    (("cameras", 0, "R"), [[1, 0], [0, 1]], "R must be (3, 3)"),
+    (("cameras", 0, "R"), [[1, 0, 0], [0, 1, 0], [0, 0, 1.2]], "R is not a rotation"),
+    (("cameras", 0, "R"), [[1, 0, 0], [0, 1, 0], [0, 0, -1]], "R is not a rotation"),
+    (("cameras", 0, "t"), [0.0, float("nan"), 1.0], "t must be 3 finite"),
+    (("cameras", 0, "t"), [0.0, 1.0], "t must be 3"),
+    (("cameras", 0, "K"), [[float("nan"), 0, 320], [0, 500, 240], [0, 0, 1]], "K contains NaN"),
+    (("cameras", 0, "dist"), [0.1, 0.2, 0.3], "dist must have one of"),
+    (("cameras", 0, "image_size"), [640], "image size"),
+    (("cameras", 1, "name"), "cam2", "duplicate camera name 'cam2'"),
+    (("cameras",), [], "no cameras"),
+])
+def test_malformed_yaml_names_file_and_field(tmp_path, path, value, fragment):
+    p, doc = _yaml_doc(tmp_path)
+    _edit(doc, path, value)
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError) as e:
+        read_calibration(p)
+    msg = str(e.value)
+    assert str(p) in msg and fragment in msg, msg
+    assert "\n" not in msg
+
+
+def test_malformed_yaml_syntax_and_missing(tmp_path):
+    p = tmp_path / "calibration.yaml"
+    p.write_text("cameras: [\n")
+    with pytest.raises(InputError, match="not valid YAML"):
+        read_calibration(p)
+    with pytest.raises(InputError, match="not found"):
+        read_calibration(tmp_path / "nope.yaml")
+    with pytest.raises(InputError, match="unknown calibration format"):
+        (tmp_path / "c.json").write_text("{}")
+        read_calibration(tmp_path / "c.json")
+
+
+@pytest.mark.parametrize("key, value, fragment", [
+    ("matrix", None, "missing key 'matrix'"),
+    ("rotation", None, "missing key 'rotation'"),
+    ("size", None, "missing key 'size'"),
+    ("rotation", "[1.0, 2.0]", "rotation must be 3 finite numbers"),
+    ("rotation", "[1.0, nan, 2.0]", "rotation must be 3 finite numbers"),
+    ("matrix", "[[1.0, 0.0], [0.0, 1.0]]", "K must be (3, 3)"),
+    ("name", '"cam2"', "duplicate camera name"),
+])
+def test_malformed_toml(tmp_path, key, value, fragment):
+    text = toml_text(rig())
+    head, rest = text.split("[cam_1]")
+    body, tail = rest.split("[cam_2]")
+    lines = [ln for ln in body.splitlines() if not ln.startswith(f"{key} =")]
+    if value is not None:
+        lines.insert(1, f"{key} = {value}")
+    p = tmp_path / "calibration.toml"
+    p.write_text(head + "[cam_1]" + "\n".join(lines) + "\n[cam_2]" + tail)
+    with pytest.raises(InputError) as e:
+        read_calibration(p)
+    assert str(p) in str(e.value) and fragment in str(e.value), str(e.value)
+
+
+def test_malformed_toml_syntax(tmp_path):
+    p = tmp_path / "calibration.toml"
+    p.write_text("[cam_0\n")
+    with pytest.raises(InputError, match="not valid TOML"):
+        read_calibration(p)
+
+
+def test_malformed_easymocap(tmp_path):
+    cams = rig()
+    write_calibration(tmp_path / "intri.yml", cams)
+    fs = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("names", [c.name for c in cams])
+    fs.write("Rot_cam2", cams[0].R)
+    fs.release()
+    with pytest.raises(InputError, match=r"extri.yml: missing key 'T_cam2'"):
+        read_calibration(tmp_path / "intri.yml")
+    (tmp_path / "extri.yml").unlink()
+    with pytest.raises(InputError, match="extri.yml: file not found"):
+        read_calibration(tmp_path / "intri.yml")
+
+
+def test_write_to_folder_is_an_error(tmp_path):
+    with pytest.raises(InputError, match="is a folder"):
+        write_calibration(tmp_path, rig())
+
+
+def test_find_calibration_in_parent(tmp_path):
+    studio = tmp_path / "studio"
+    take = studio / "day1" / "take01"
+    take.mkdir(parents=True)
+    write_calibration(studio / "calibration.yaml", rig())
+    assert find_calibration(take) == (studio / "calibration.yaml").resolve()
+    write_calibration(take / "calibration.toml", rig())
+    assert find_calibration(take) == (take / "calibration.toml").resolve()
+    with pytest.raises(InputError, match="no calibration"):
+        find_calibration(tmp_path / "elsewhere")

@@ -1,0 +1,148 @@
+"""The take layout: cameras and frames checked against the calibration; --frames grammar."""
+
+import numpy as np
+import pytest
+
+from scapecap.errors import InputError
+from scapecap.geometry.camera import intrinsics, look_at
+from scapecap.io.calibration import write_calibration
+from scapecap.io.files import write_image
+from scapecap.io.take import Take, image_header_wh, parse_camera_selection, select_frames
+
+NAMES = ["cam2", "cam10", "cam1"]  # calibration order, deliberately not sorted
+W, H = 64, 48
+
+
+def cameras():
+    return [look_at(n, (W, H), intrinsics(50, 50, 31.5, 23.5), (3 * np.cos(i), 3 * np.sin(i), 2), (0, 0, 1))
+            for i, n in enumerate(NAMES)]
+
+
+def make_take(root, frames=("000000", "000001", "000002", "000010"), calib_dir=None, names=NAMES):
+    root.mkdir(parents=True, exist_ok=True)
+    write_calibration((calib_dir or root) / "calibration.yaml", cameras())
+    for c in names:
+        for k, f in enumerate(frames):
+            write_image(root / "frames" / c / f"{f}.png", np.full((H, W, 3), k, np.uint8))
+    return root
+
+
+def test_open_take(tmp_path):
+    take = Take.open(make_take(tmp_path / "t"))
+    assert take.camera_names == NAMES
+    assert take.frame_names == ["000000", "000001", "000002", "000010"]
+    img = take.read_frame("cam10", "000002")
+    assert img.shape == (H, W, 3) and img.dtype == np.uint8 and img[0, 0, 0] == 2
+    assert take.read_mask("cam1", "000000") is None
+    assert take.read_masks("000000") == [None, None, None]
+
+
+def test_calibration_from_parent_folder(tmp_path):
+    root = make_take(tmp_path / "studio" / "take01", calib_dir=tmp_path / "studio")
+    take = Take.open(root)
+    assert take.calibration_path == (tmp_path / "studio" / "calibration.yaml").resolve()
+
+
+def test_unknown_camera_folder(tmp_path):
+    root = make_take(tmp_path / "t")
+    write_image(root / "frames" / "cam7" / "000000.png", np.zeros((H, W, 3), np.uint8))
+    with pytest.raises(InputError, match=r"frames: folder\(s\) cam7 name no camera in calibration.yaml"):
+        Take.open(root)
+
+
+def test_missing_camera_folder(tmp_path):
+    root = make_take(tmp_path / "t", names=NAMES[:2])
+    with pytest.raises(InputError, match="camera 'cam1': no frames/cam1/"):
+        Take.open(root)
+
+
+def test_inconsistent_frames(tmp_path):
+    root = make_take(tmp_path / "t")
+    (root / "frames" / "cam10" / "000001.png").unlink()
+    with pytest.raises(InputError, match=r"camera 'cam10' and camera 'cam2' have different frames \(e.g. '000001'\)"):
+        Take.open(root)
+
+
+def test_frame_size_mismatch(tmp_path):
+    root = make_take(tmp_path / "t")
+    write_image(root / "frames" / "cam1" / "000002.png", np.zeros((H + 2, W, 3), np.uint8))
+    take = Take.open(root)
+    with pytest.raises(InputError, match=r"000002.png: image is 64x50 but the calibration says 64x48"):
+        take.read_frame("cam1", "000002")
+
+
+def test_empty_and_missing(tmp_path):
+    with pytest.raises(InputError, match="take folder not found"):
+        Take.open(tmp_path / "nope")
+    root = make_take(tmp_path / "t", frames=())
+    with pytest.raises(InputError):
+        Take.open(root)
+
+
+def test_views_and_cameras_selection(tmp_path):
+    root = make_take(tmp_path / "t")
+    assert Take.open(root, views=2).camera_names == ["cam2", "cam10"]
+    assert Take.open(root, cameras="cam1,cam2").camera_names == ["cam1", "cam2"]
+    with pytest.raises(InputError, match="--cameras: unknown camera"):
+        parse_camera_selection(NAMES, cameras="cam3")
+    with pytest.raises(InputError, match="--views: expected 1..3"):
+        parse_camera_selection(NAMES, views=4)
+
+
+def test_background_and_masks(tmp_path):
+    root = make_take(tmp_path / "t")
+    write_image(root / "background" / "cam2.png", np.zeros((H, W, 3), np.uint8))
+    for k in range(2):
+        write_image(root / "background" / "cam10" / f"{k}.png", np.zeros((H, W, 3), np.uint8))
+    m = np.zeros((H, W), np.uint8)
+    m[10:20, 10:30] = 255
+    write_image(root / "masks" / "cam1" / "000001.png", m)
+    take = Take.open(root)
+    assert len(take.background_plates("cam2")) == 1
+    assert len(take.background_plates("cam10")) == 2
+    with pytest.raises(InputError, match="no clean plate for camera 'cam1'"):
+        take.background_plates("cam1")
+    mask = take.read_mask("cam1", "000001")
+    assert mask.dtype == bool and mask.sum() == 200
+    write_image(root / "masks" / "cam1" / "000002.png", np.zeros((5, 5), np.uint8))
+    with pytest.raises(InputError, match="mask is 5x5"):
+        take.read_mask("cam1", "000002")
+
+
+def test_image_header_wh(tmp_path):
+    p = write_image(tmp_path / "a.png", np.zeros((7, 9, 3), np.uint8))
+    assert tuple(image_header_wh(p)) == (9, 7)
+    q = write_image(tmp_path / "a.jpg", np.zeros((7, 9, 3), np.uint8))
+    assert tuple(image_header_wh(q)) == (9, 7)
+
+
+FRAMES = ["f0", "f1", "f2", "f3", "f4", "f5"]
+
+
+@pytest.mark.parametrize("spec, expected", [
+    (None, FRAMES),
+    ("all", FRAMES),
+    ("", FRAMES),
+    ("f2", ["f2"]),
+    ("f3,f1", ["f3", "f1"]),
+    ("0", ["f0"]),
+    ("-1", ["f5"]),
+    ("1:3", ["f1", "f2"]),
+    ("::2", ["f0", "f2", "f4"]),
+    ("4:", ["f4", "f5"]),
+    ("0:2,f1,5", ["f0", "f1", "f5"]),  # duplicates dropped, order kept
+])
+def test_select_frames(spec, expected):
+    assert select_frames(FRAMES, spec) == expected
+
+
+@pytest.mark.parametrize("spec, fragment", [
+    ("9", "index 9 out of range"),
+    ("-7", "out of range"),
+    ("x", "no frame 'x'"),
+    ("1:a", "cannot read range '1:a'"),
+    ("1:2:0", "cannot read range"),
+])
+def test_select_frames_errors(spec, fragment):
+    with pytest.raises(InputError, match=fragment):
+        select_frames(FRAMES, spec)
