@@ -358,7 +358,8 @@ def bundle_adjust(board: Board, cams: list[str], intr: dict, T_cw: dict, T_wb: d
 
     before = per_camera_rms(x0)
     res = least_squares(_residuals, x0, jac_sparsity=_sparsity(pb, fix_k3), args=(pb, F, fix_k3), method="trf",
-                        x_scale="jac", loss=loss, f_scale=f_scale, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=200)
+                        x_scale="jac", loss=loss, f_scale=f_scale, ftol=1e-9, xtol=1e-10, gtol=1e-10, max_nfev=100,
+                        tr_options={"atol": 1e-14, "btol": 1e-14})  # tight LSMR: else it stalls
     after = per_camera_rms(res.x)
     cp, bp = _unpack(res.x, pb)
     intr_out, T_cw_out, T_wb_out = {}, {}, {floor_image: F}
