@@ -123,6 +123,17 @@ class Board:
         return image, A
 
 
+#: The shipped ``calib/charuco_7x5.yaml`` (7 x 5 squares of 0.20 m, DICT_4X4_250), for code that
+#: runs outside the repository (e.g. ``scapecap synth`` giving a take its board images).
+DEFAULT_BOARD = {"format_version": 1, "type": "charuco", "squares": [7, 5], "square_m": 0.2, "marker_m": 0.15,
+                 "dictionary": "DICT_4X4_250"}
+
+
+def default_board() -> Board:
+    """The default ChArUco board (same as ``calib/charuco_7x5.yaml``)."""
+    return board_from_dict(DEFAULT_BOARD, "<default charuco_7x5>")
+
+
 def read_board(path) -> Board:
     """Read a board definition ``calib/*.yaml`` (DESIGN.md); InputError naming file and field."""
     path = Path(path)

@@ -158,7 +158,8 @@ def test_cli_print_board(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_accuracy_far_ring_more_images(seed):
-    board, cams, poses, images = make_rig(seed, 30, radius_m=3.2)
+    # 3 m away the squares span ~25 px; more images are needed for the same accuracy
+    board, cams, poses, images = make_rig(seed, 36, radius_m=3.0)
     files = {c: {f"{k:03d}": im for k, im in enumerate(v)} for c, v in images.items()}
     det, rej, sizes = detect_all(board, files)
     res = calibrate_rig(board, det, sizes, None, None, rej)

@@ -21,6 +21,12 @@ def test_shipped_boards():
     assert (c.type, c.squares, c.inner_corners, c.n_corners) == ("checkerboard", (10, 7), (9, 6), 54)
 
 
+def test_default_board_is_the_shipped_one():
+    from scapecap.calib.board import DEFAULT_BOARD, default_board
+
+    assert board_document(default_board()) == DEFAULT_BOARD == yaml.safe_load(open("calib/charuco_7x5.yaml"))
+
+
 def test_document_round_trip():
     for doc in (CHARUCO, CHECKER):
         assert board_document(board_from_dict(doc)) == doc
