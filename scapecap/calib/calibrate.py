@@ -450,6 +450,16 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
         counts[c] = {i: len(d.ids) for i, d in cleaned[c].items()}
         reports.append(rep)
     detections = cleaned
+    for c in cams:  # single-image poses seen from behind: a flipped planar pose or a mirrored image
+        behind = sorted([i for i, T in poses[c].items() if float(T[:3, 2] @ T[:3, 3]) <= 0], key=natural_key)
+        if len(behind) * 2 > len(poses[c]):
+            raise InputError(f"camera '{c}': board seen from behind in {len(behind)} of {len(poses[c])} images "
+                             f"({', '.join(behind[:6])}): mirrored images?")
+        if behind:
+            warnings.append(f"camera '{c}': ignoring images whose board pose is ambiguous: {', '.join(behind)}")
+            for i in behind:
+                poses[c].pop(i)
+                detections[c].pop(i)
     T_cw, T_wb = chain_extrinsics(cams, poses, floor_image, counts)
     lost = [c for c in cams if c not in T_cw]
     if lost:

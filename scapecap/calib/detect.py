@@ -77,26 +77,24 @@ def estimate_blur_px(gray: np.ndarray, corners: np.ndarray) -> float:
 
 
 def _fix_checkerboard_order(gray, pts, nx, ny):
-    """Reorder checkerboard corners so that corner 0 is next to the black outer square (0, 0)
-    and the grid is right-handed in the image (x then y turning clockwise on screen, as the
-    printed face seen from the front)."""
+    """Reorder checkerboard corners so that corner 0 touches the black square (0, 0) of the print.
+
+    ``findChessboardCornersSB`` orders the grid consistently (clockwise on screen) but may start
+    at either end. The inner square between corners 0, 1, nx, nx + 1 is black in the print and
+    the one between the last four corners is white (nx + ny is odd): compare their grey levels.
+    Returns (N, 2) corners in board order.
+    """
     grid = pts.reshape(ny, nx, 2)
     ex, ey = grid[0, 1] - grid[0, 0], grid[1, 0] - grid[0, 0]
     if ex[0] * ey[1] - ex[1] * ey[0] < 0:  # mirrored ordering: reverse the rows' direction
         grid = grid[:, ::-1]
 
-    def outer_square(g):
-        return g[0, 0] - 0.5 * (g[0, 1] - g[0, 0]) - 0.5 * (g[1, 0] - g[0, 0])
+    def level(g):
+        c = g[:2, :2].reshape(4, 2).mean(axis=0)  # centre of the first inner square
+        x, y = int(round(c[0])), int(round(c[1]))
+        return float(gray[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].mean())
 
-    def sample(p):
-        x, y = int(round(p[0])), int(round(p[1]))
-        if not (1 <= x < gray.shape[1] - 1 and 1 <= y < gray.shape[0] - 1):
-            return np.nan
-        return float(gray[y - 1:y + 2, x - 1:x + 2].mean())
-
-    first = sample(outer_square(grid))
-    last = sample(outer_square(grid[::-1, ::-1]))
-    if np.isfinite(first) and np.isfinite(last) and first > last:
+    if level(grid) > level(grid[::-1, ::-1]):
         grid = grid[::-1, ::-1]
     return grid.reshape(-1, 2)
 

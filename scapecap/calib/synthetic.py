@@ -96,11 +96,12 @@ def random_board_poses(rng: np.random.Generator, n: int, floor_first: bool = Tru
         az = rng.uniform(0, 2 * np.pi)
         if cameras:
             C = len(cameras)
-            a = cameras[k % C].center
+            ci = (k // 2) % C  # every camera in turn gets a single-aimed and a shared pose
+            a = cameras[ci].center
             oblique = rng.uniform(*oblique_deg)
             if k % 2 == 1 and C > 1:  # shared by two neighbours, each sees it at about half their angle
                 order = np.argsort([np.arctan2(c.center[1], c.center[0]) for c in cameras])
-                j = int(np.flatnonzero(order == k % C)[0])
+                j = int(np.flatnonzero(order == ci)[0])
                 a = 0.5 * (a + cameras[order[(j + 1) % C]].center)
                 oblique = rng.uniform(0, 15)
             face = _perturb(a - pos, np.deg2rad(oblique), rng, exact=True)

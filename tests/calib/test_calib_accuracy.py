@@ -164,3 +164,24 @@ def test_accuracy_far_ring_more_images(seed):
     det, rej, sizes = detect_all(board, files)
     res = calibrate_rig(board, det, sizes, None, None, rej)
     check_accuracy(res.cameras, cams, res.reports)
+
+
+def test_mirrored_camera_does_not_pass_silently(rig):
+    board, cams, poses, images, det, rej, sizes = rig
+    files = {c: {f"{k:03d}": (im[:, ::-1].copy() if c == "cam1" else im) for k, im in enumerate(v)}
+             for c, v in images.items()}
+    det2, rej2, sizes2 = detect_all(board, {c: files[c] for c in ("cam1",)})
+    det2 = dict(det, **det2)
+    rej2 = dict(rej, **rej2)
+    with pytest.raises(InputError, match="cam1"):
+        calibrate_rig(board, det2, sizes, None, None, rej2)
+
+
+@pytest.mark.slow
+def test_checkerboard_rig():
+    board, cams, poses, images = make_rig(4, 30, radius_m=2.5, board_path="calib/checkerboard_9x6.yaml")
+    files = {c: {f"{k:03d}": im for k, im in enumerate(v)} for c, v in images.items()}
+    det, rej, sizes = detect_all(board, files)
+    res = calibrate_rig(board, det, sizes, None, None, rej)
+    for e in camera_errors(res.cameras, cams):
+        assert e["centre_mm"] < 10 and e["rotation_deg"] < 0.5, e

@@ -32,7 +32,7 @@ def test_aimed_poses_face_their_camera():
     cams = S.ring_cameras(4)
     poses = S.random_board_poses(np.random.default_rng(2), 9, board=board, cameras=cams)
     for k, T in enumerate(poses[1:]):
-        cam = cams[k % 4]
+        cam = cams[(k // 2) % 4]
         face = -T[:3, 2]  # printed face looks along -board z
         centre = T[:3, :3] @ board.centre + T[:3, 3]
         to_cam = cam.center - centre
