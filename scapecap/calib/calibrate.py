@@ -460,6 +460,9 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
             for i in behind:
                 poses[c].pop(i)
                 detections[c].pop(i)
+    if not any(floor_image in poses[c] for c in cams):
+        raise InputError(f"floor image '{floor_image}': its board view is unusable in every camera (mislocated corners "
+                         "or an ambiguous pose); retake it or name another with --floor-image")
     T_cw, T_wb = chain_extrinsics(cams, poses, floor_image, counts)
     lost = [c for c in cams if c not in T_cw]
     if lost:
