@@ -125,6 +125,13 @@ def check_take(take: Take, frames: list[str], options: Options) -> None:
         if options.method == "horprasert":
             take.background_plates(cam)  # raises naming the camera and folder
         w, h = take.camera(cam).size_wh
+        video = take._videos.get(cam)
+        if video is not None:
+            cap = cv2.VideoCapture(str(video))
+            vw, vh = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            cap.release()
+            if (vw, vh) != (w, h):
+                raise InputError(f"{video}: video is {vw}x{vh} but the calibration says {w}x{h} for camera '{cam}'")
         for frame in frames:
             path = take.frame_path(cam, frame)
             if path is None:

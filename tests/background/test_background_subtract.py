@@ -131,6 +131,15 @@ def test_video_input(tmp_path):
     assert sorted(p.name for p in (root / "masks" / "cam1").glob("*.png")) == ["000000.png", "000001.png", "000002.png"]
     for cam in ("cam0", "cam1"):
         assert _mean_iou(root, cam, ["000000", "000001", "000002"]) >= 0.95
+    # a video of the wrong size is refused before anything is written
+    small = cv2.VideoWriter(str(root / "videos" / "cam1.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 25, (160, 120))
+    for _ in range(3):
+        small.write(np.zeros((120, 160, 3), np.uint8))
+    small.release()
+    shutil.rmtree(root / "masks")
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam1.avi" in r.output and "160x120" in r.output
+    assert not (root / "masks").exists()
 
 
 # ----------------------------------------------------------------------------- bad input
