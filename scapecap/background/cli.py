@@ -7,7 +7,8 @@ from pathlib import Path
 import click
 
 from scapecap.background.model import Thresholds
-from scapecap.background.subtract import METHODS, Options, failure_message, subtract_take, summarize, write_summary
+from scapecap.background.subtract import (METHODS, Options, failure_message, lossy_input, subtract_take, summarize,
+                                          write_summary)
 from scapecap.errors import InputError
 from scapecap.io.take import Take
 
@@ -37,6 +38,9 @@ _D = Thresholds()
 @click.option("--ncc", type=float, default=_D.ncc, show_default=True, help="Texture correlation below which a shadow candidate is foreground (0: off).")
 @click.option("--cd-local", type=float, default=_D.cd_local, show_default=True,
               help="RMS chromaticity distortion around a shadow candidate above which it is foreground (0: off).")
+@click.option("--halo-px", type=int, default=None,
+              help="Ring along the silhouette's border where only luma evidence counts (lossy input's colour bleed); "
+                   "default: 2 for JPEG frames and videos, 0 for lossless frames.")
 @click.option("--median", type=int, default=_D.median, show_default=True, help="Median filter size (odd; 1: off).")
 @click.option("--open-px", type=int, default=_D.open_px, show_default=True, help="Opening radius, pixels.")
 @click.option("--close-px", type=int, default=_D.close_px, show_default=True, help="Closing radius, pixels.")
@@ -44,7 +48,7 @@ _D = Thresholds()
 @click.option("--keep-fraction", type=float, default=_D.keep_fraction, show_default=True, help="Keep components of at least this fraction of the largest.")
 @click.option("--min-area", type=int, default=_D.min_area, show_default=True, help="Drop components smaller than this, pixels.")
 def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_dir, calibration, seed, cd, shadow_low,
-            highlight_high, sigma, sigma_floor, ncc, cd_local, median, open_px, close_px, max_hole, keep_fraction, min_area):
+            highlight_high, sigma, sigma_floor, ncc, cd_local, halo_px, median, open_px, close_px, max_hole, keep_fraction, min_area):
     """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
 
     Frames come from frames/<cam>/ or videos/<cam>.mp4, clean plates from background/<cam>.png
@@ -55,14 +59,16 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
 
     if jobs < 1:
         raise InputError(f"--jobs: expected >= 1; got {jobs}")
+    take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)
+    if halo_px is None:
+        halo_px = 2 if lossy_input(take) else 0
     try:
         thresholds = Thresholds(cd=cd, shadow_low=shadow_low, highlight_high=highlight_high, sigma_floor=sigma_floor,
                                 median=median, open_px=open_px, close_px=close_px, max_hole=max_hole,
                                 keep_fraction=keep_fraction, min_area=min_area, ncc=ncc,
-                                cd_local=cd_local).validated()
+                                cd_local=cd_local, halo_px=halo_px).validated()
     except ValueError as e:
         raise InputError(f"threshold option: {e}") from None
-    take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)
     frames = take.select_frames(frames_spec)
     options = Options(method=method, thresholds=thresholds, sigma=sigma)
     out_dir = masks_dir if masks_dir is not None else take.root / "masks"

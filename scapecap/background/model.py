@@ -81,6 +81,16 @@ class Thresholds:
         non-foreground pixels (``ncc_window``), exceeds this are foreground: a dark body part
         of nearly the background's hue has a small but consistent ``CD``, a real shadow only
         noise (RMS about 1.4). 0 disables the test.
+    adapt : bool
+        When the frame's median ``CD^2`` exceeds that of pure noise (the noise spread was
+        underestimated, as with JPEG frames), scale ``CD`` down to match; never up.
+    halo_px : int
+        For lossy input (JPEG frames, videos: chroma at half resolution, ringing): in a ring of
+        this many pixels along the foreground's border, a pixel stays foreground only if its
+        luma differs from the (exposure-corrected) plate by more than ``halo_luma``. 0 = off;
+        the CLI picks 2 for JPEG frames and videos, 0 for lossless frames.
+    halo_luma : float
+        Grey levels; see ``halo_px``.
     gain : bool
         Divide ``alpha`` by its median over the image first (global exposure flicker), so that
         ``shadow_low``, ``highlight_high`` and ``bg_band`` are relative to the frame's exposure.
@@ -105,6 +115,9 @@ class Thresholds:
     ncc: float = 0.0
     gain: bool = True
     cd_local: float = 2.0
+    adapt: bool = True
+    halo_px: int = 0
+    halo_luma: float = 20.0
     ncc_window: int = 5
     texture: float = 2.5
 
@@ -127,6 +140,8 @@ class Thresholds:
             raise ValueError(f"keep_fraction must be in [0, 1]; got {self.keep_fraction}")
         if self.ncc_window < 3 or self.ncc_window % 2 == 0:
             raise ValueError(f"ncc_window must be an odd integer >= 3; got {self.ncc_window}")
+        if self.halo_px < 0:
+            raise ValueError(f"halo_px must be >= 0; got {self.halo_px}")
         if not 0 <= self.max_hole <= 1:
             raise ValueError(f"max_hole must be in [0, 1]; got {self.max_hole}")
         return self
@@ -294,6 +309,7 @@ class Classifier:
         self.denom = (1.0 / inv_denom).astype(np.float32)
         k = self.t.ncc_window
         self.ksize = (k, k)
+        self.y_e = (model.mean @ _GRAY).astype(np.float32)
         self.textured = None
         if self.t.ncc > 0:
             gray = (model.mean @ _GRAY).astype(np.float32)
@@ -397,12 +413,22 @@ class Classifier:
     def __call__(self, frame: np.ndarray):
         alpha, cd2, f = self._cd2(frame)
         t = self.t
+        g = 1.0
         if t.gain:
             # global exposure change: the median brightness ratio (the person covers less than
             # half of the image), from a 1-in-16 subsample
             g = float(np.median(alpha[::4, ::4]))
             if 0.5 < g < 2.0:
                 alpha *= 1.0 / g
+            else:
+                g = 1.0
+        if t.adapt:
+            # noise underestimated (e.g. JPEG frames: the plate's fine-grain noise is smoothed
+            # away, the frame-to-plate differences are not): scale CD^2 so that its median over
+            # the frame is that of pure noise, chi^2 with 2 dof: 2 ln 2
+            k = float(np.median(cd2[::4, ::4])) / (2.0 * np.log(2.0))
+            if k > 1.0:
+                cd2 *= 1.0 / min(k, 100.0)
         fg = cd2 > t.cd * t.cd
         fg |= alpha < t.shadow_low
         fg |= alpha > t.highlight_high
@@ -420,6 +446,15 @@ class Classifier:
                 lost = self._local_mean(cd2, ys, xs, fg) > t.cd_local * t.cd_local
                 fg[ys[lost], xs[lost]] = True
                 cand[ys[lost], xs[lost]] = False
+        if t.halo_px > 0:
+            # lossy input (JPEG, video): chroma is stored at half resolution and rings, so the
+            # person's colour bleeds into the background next to it. In a ring of halo_px pixels
+            # along the foreground's border, keep only pixels with a clear luma difference.
+            y = cv2.transform(f, _GRAY[None, :])
+            luma = np.abs(y - g * self.y_e) > t.halo_luma
+            disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * t.halo_px + 1, 2 * t.halo_px + 1))
+            inner = cv2.erode(fg.view(np.uint8), disk, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+            fg &= inner | luma
         shadow = cand & (alpha < 1.0)
         highlight = cand & (alpha > 1.0)
         return fg, shadow, highlight

@@ -110,6 +110,17 @@ def truth_path(root, cam: str, frame: str) -> Path:
     return Path(root) / "truth" / "masks" / cam / f"{frame}.png"
 
 
+def lossy_input(take: Take) -> bool:
+    """True when any selected camera's frames are JPEG files or a video (lossy, chroma-subsampled)."""
+    for cam in take.camera_names:
+        if take._videos.get(cam) is not None:
+            return True
+        files = take._frame_files.get(cam, {})
+        if any(p.suffix.lower() in (".jpg", ".jpeg") for p in files.values()):
+            return True
+    return False
+
+
 def check_take(take: Take, frames: list[str], options: Options) -> None:
     """Up-front checks before anything is written; InputError naming the camera and file.
 
