@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scapecap.background.model import Thresholds
 from scapecap.background.subtract import Options, subtract_take
 from scapecap.background.toy import make_toy_take
 from scapecap.io.files import read_mask
@@ -86,7 +87,7 @@ def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     results, dt, ious = _run(root, "horprasert", jobs)
     rows.append({"name": f"{label}: horprasert camera-frames/s (jobs={jobs})", "value": len(results) / dt,
                  "unit": "cam-frames/s", "target": ">= 100"})
-    rows.append({"name": f"{label}: horprasert CPU-bound rate on 2 idle cores (2 / CPU s per cam-frame)",
+    rows.append({"name": f"{label}: horprasert end-to-end CPU-bound rate incl. start-up (2 / CPU s per cam-frame)",
                  "value": 2 * len(results) / _run.cpu, "unit": "cam-frames/s", "target": ">= 100"})
     for cam, v in ious.items():
         rows.append({"name": f"{label}: horprasert IoU {cam}", "value": v, "unit": "", "target": ">= 0.97"})
@@ -136,4 +137,25 @@ def _bench_synth(root) -> list[dict]:
     r = CliRunner().invoke(synth_command, [str(root), "--cameras", "4", "--frames", "6", "--motion", "walk", "--seed", "3"])
     if r.exit_code != 0 or not (Path(root) / "truth" / "masks").is_dir():
         return [{"name": "synth take", "value": f"not made: {str(r.exception or r.output)[:80]}", "unit": "", "target": ""}]
-    return bench_take(root, "synth 4 cams")
+    rows = bench_take(root, "synth 4 cams")
+    rows += _bench_jpeg(root, Path(root).parent / "synth_jpeg", "synth 4 cams as JPEG q90")
+    return rows
+
+
+def _bench_jpeg(root, dst, label: str, quality: int = 90) -> list[dict]:
+    """The same take with frames and plates stored as JPEG: mean IoU of both methods."""
+    import shutil
+
+    import cv2
+
+    top = str(Path(root))
+    shutil.copytree(root, dst, ignore=lambda d, names: [n for n in names if d == top and n.startswith("masks")])
+    for p in list((dst / "frames").rglob("*.png")) + list((dst / "background").rglob("*.png")):
+        cv2.imwrite(str(p.with_suffix(".jpg")), cv2.imread(str(p)), [cv2.IMWRITE_JPEG_QUALITY, quality])
+        p.unlink()
+    rows = []
+    for method, kw in (("horprasert", {"thresholds": Thresholds(halo_px=2)}), ("mog2", {})):
+        _, _, ious = _run(dst, method, 2, **kw)
+        rows.append({"name": f"{label}: {method} mean IoU (min camera {min(ious.values()):.4f})",
+                     "value": float(np.mean(list(ious.values()))), "unit": "", "target": ">= 0.97" if method == "horprasert" else ""})
+    return rows
