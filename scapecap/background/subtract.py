@@ -353,6 +353,7 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
     tasks = _chunks(take, frames, options, jobs)
     results = []
     if jobs <= 1 or len(tasks) == 1:
+        threads = cv2.getNumThreads()
         _init_worker(take, options, masks_dir, force)
         try:
             for task in tasks:
@@ -363,6 +364,7 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
         finally:
             _WORKER.clear()
             take.close()
+            cv2.setNumThreads(threads)  # the caller's setting back
     else:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context(), initializer=_init_worker,
                                  initargs=(take, options, masks_dir, force)) as pool:
