@@ -40,7 +40,7 @@ _D = Thresholds()
               help="RMS chromaticity distortion around a shadow candidate above which it is foreground (0: off).")
 @click.option("--halo-px", type=int, default=None,
               help="Ring along the silhouette's border where only luma evidence counts (lossy input's colour bleed); "
-                   "default: 2 for JPEG frames and videos, 0 for lossless frames.")
+                   "default: 2 for JPEG frames and lossy videos, 0 for lossless input.")
 @click.option("--median", type=int, default=_D.median, show_default=True, help="Median filter size (odd; 1: off).")
 @click.option("--open-px", type=int, default=_D.open_px, show_default=True, help="Opening radius, pixels.")
 @click.option("--close-px", type=int, default=_D.close_px, show_default=True, help="Closing radius, pixels.")

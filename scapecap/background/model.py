@@ -88,7 +88,7 @@ class Thresholds:
         For lossy input (JPEG frames, videos: chroma at half resolution, ringing): in a ring of
         this many pixels along the foreground's border, a pixel stays foreground only if its
         luma differs from the (exposure-corrected) plate by more than ``halo_luma``. 0 = off;
-        the CLI picks 2 for JPEG frames and videos, 0 for lossless frames.
+        the CLI picks 2 for JPEG frames and lossy videos, 0 for lossless frames and videos.
     halo_luma : float
         Grey levels; see ``halo_px``.
     gain : bool

@@ -110,10 +110,23 @@ def truth_path(root, cam: str, frame: str) -> Path:
     return Path(root) / "truth" / "masks" / cam / f"{frame}.png"
 
 
+#: Video codecs (FourCC) that store frames losslessly, without chroma subsampling.
+LOSSLESS_FOURCC = {"FFV1", "HFYU", "FFVH", "UTVD", "MAGY", "PNG ", "MPNG", "RGBA", "BGRA", "RAW ", "LAGS"}
+
+
+def video_fourcc(path) -> str:
+    cap = cv2.VideoCapture(str(path))
+    code = int(cap.get(cv2.CAP_PROP_FOURCC))
+    cap.release()
+    return "".join(chr((code >> (8 * i)) & 0xFF) for i in range(4))
+
+
 def lossy_input(take: Take) -> bool:
-    """True when any selected camera's frames are JPEG files or a video (lossy, chroma-subsampled)."""
+    """True when any selected camera's frames are JPEG files or a video in a lossy codec
+    (chroma subsampled: colour bleeds next to the person; see Thresholds.halo_px)."""
     for cam in take.camera_names:
-        if take._videos.get(cam) is not None:
+        video = take._videos.get(cam)
+        if video is not None and video_fourcc(video).upper() not in LOSSLESS_FOURCC:
             return True
         files = take._frame_files.get(cam, {})
         if any(p.suffix.lower() in (".jpg", ".jpeg") for p in files.values()):

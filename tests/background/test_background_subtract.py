@@ -129,6 +129,7 @@ def test_video_input(tmp_path):
     r = run_cli(root, "--jobs", "2")
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in (root / "masks" / "cam1").glob("*.png")) == ["000000.png", "000001.png", "000002.png"]
+    assert json.loads((root / "masks" / "summary.json").read_text())["thresholds"]["halo_px"] == 0  # FFV1 is lossless
     for cam in ("cam0", "cam1"):
         assert _mean_iou(root, cam, ["000000", "000001", "000002"]) >= 0.95
     # a video of the wrong size is refused before anything is written
