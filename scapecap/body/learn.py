@@ -1,0 +1,258 @@
+"""Learning a SCAPE model from meshes in correspondence (paper section 3, eqs. 1-3).
+
+`learn_arrays` is the core: template + pose set + shape set -> the arrays of a model file
+(see `scapecap.body.model.ScapeModel`). It is deterministic; progress is reported through an
+optional ``progress(stage: str, fraction: float)`` callback.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from scapecap.body import scape
+
+__all__ = ["learn_arrays", "sort_faces_by_part"]
+
+
+def sort_faces_by_part(faces, face_parts):
+    """Faces reordered so each part's triangles are contiguous (stable within a part).
+
+    Returns
+    -------
+    faces : (F, 3), face_parts : (F,), order : (F,) the permutation applied.
+    """
+    order = np.argsort(face_parts, kind="stable")
+    return np.asarray(faces)[order], np.asarray(face_parts)[order], order
+
+
+def _noop(stage, fraction):
+    return None
+
+
+def learn_arrays(
+    template,
+    faces,
+    vertex_parts,
+    parents,
+    part_names,
+    pose_meshes,
+    shape_meshes,
+    shape_joints,
+    *,
+    pose_rotations=None,
+    pose_joints=None,
+    kinematics="axis_angle",
+    variance=0.95,
+    n_components=None,
+    smooth_weight=1e-2,
+    ridge=1e-3,
+    source="",
+    progress=None,
+):
+    """Learn the SCAPE model arrays.
+
+    Parameters
+    ----------
+    template : (V, 3) float, meters, the template mesh in the rest pose (world frame).
+    faces : (F, 3) int
+    vertex_parts : (V,) int, body part of each vertex, in [0, P).
+    parents : (P,) int, kinematic tree over parts (-1 for the root).
+    part_names : list of P str
+    pose_meshes : (K, V, 3) float, the template body in K poses.
+    shape_meshes : (N, V, 3) float, N bodies in the rest pose (their part rotations are identity).
+    shape_joints : (N, J, 3) float, their joint centres (for the joint regressor and placement).
+    pose_rotations : (K, P, 3, 3) float or None
+        Part rotations of the pose meshes from the skeleton (forward kinematics of the known
+        joint angles); ``None`` estimates them by Procrustes alignment of each part.
+    pose_joints : (K, J, 3) float or None, joint centres of the pose meshes (joint regressor).
+    kinematics : str, name stored in the file (``"makehuman15"`` or ``"axis_angle"``).
+    variance : float, fraction of shape variance to keep (ignored if ``n_components``).
+    n_components : int or None
+    smooth_weight : float, SCAPE smoothness weight (relative to squared edge length).
+    ridge : float, ridge weight of the pose regression.
+    source : str, recorded in the metadata.
+    progress : callable(stage, fraction) or None
+
+    Returns
+    -------
+    arrays : dict of numpy arrays, ready for `scapecap.body.model.save_arrays`.
+    """
+    progress = progress or _noop
+    template = np.asarray(template, dtype=np.float64)
+    vertex_parts = np.asarray(vertex_parts, dtype=np.int64)
+    parents = np.asarray(parents, dtype=np.int64)
+    n_parts = len(parents)
+    pose_meshes = np.asarray(pose_meshes, dtype=np.float64)
+    shape_meshes = np.asarray(shape_meshes, dtype=np.float64)
+
+    fparts = scape.face_parts_from_vertex_parts(faces, vertex_parts)
+    faces, fparts, _ = sort_faces_by_part(faces, fparts)
+    n_faces = len(faces)
+    pairs = scape.same_part_face_adjacency(faces, fparts)
+    rest = scape.triangle_edges(template, faces)  # (F,3,2)
+
+    # -- rigid part rotations of the pose set ------------------------------------------------
+    progress("rotations", 0.0)
+    rotations_from = "skeleton" if pose_rotations is not None else "procrustes"
+    if pose_rotations is None:
+        pose_rotations = scape.procrustes_rotations(template, pose_meshes, vertex_parts, n_parts)
+    pose_rotations = np.asarray(pose_rotations, dtype=np.float64)
+
+    # -- eq. 2: Q per triangle and pose, with smoothness --------------------------------------
+    progress("pose deformations", 0.1)
+    qsolver = scape.DeformationSolver(rest, pairs, smooth_weight=smooth_weight)
+    dy = scape.triangle_edges(pose_meshes, faces)  # (K,F,3,2)
+    rt = pose_rotations[:, fparts]  # (K,F,3,3)
+    target = np.einsum("ktji,ktje->ktie", rt, dy)  # R^T dy
+    q_edges = np.empty_like(target)
+    for s in range(0, len(target), 16):
+        q = qsolver.solve(target[s : s + 16])
+        q_edges[s : s + 16] = np.einsum("ktij,tje->ktie", q, rest)  # Q dx
+        progress("pose deformations", 0.1 + 0.3 * min(1.0, (s + 16) / len(target)))
+    del qsolver
+
+    # -- Q_alpha(R): linear regression on the adjacent joints' relative rotations -------------
+    progress("pose regression", 0.4)
+    neighbors = scape.part_neighbors(parents)
+    feats = scape.pose_features(pose_rotations, neighbors)
+    coefs = scape.fit_pose_regression(feats, q_edges, rest, fparts, ridge=ridge)
+    fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 2, 0), _slices(fparts, n_parts))
+    pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 3, 1)) ** 2)))
+    del fit, q_edges, target, dy
+
+    # -- eq. 3: D per body (rest pose: R = I, Q = Q_alpha(I) = I) ------------------------------
+    progress("shape deformations", 0.5)
+    dsolver = scape.DeformationSolver(rest, pairs, smooth_weight=smooth_weight)
+    dys = scape.triangle_edges(shape_meshes, faces)
+    dmats = np.empty((len(shape_meshes), n_faces, 3, 3))
+    for s in range(0, len(dys), 16):
+        dmats[s : s + 16] = dsolver.solve(dys[s : s + 16])
+        progress("shape deformations", 0.5 + 0.3 * min(1.0, (s + 16) / len(dys)))
+    del dsolver, dys
+
+    # -- PCA ---------------------------------------------------------------------------------
+    progress("shape PCA", 0.8)
+    basis, betas, explained = scape.shape_pca(dmats, variance=variance, n_components=n_components)
+    del dmats
+    k = len(basis)
+    basis_cm = basis.reshape(k, n_faces, 3, 3).transpose(0, 2, 3, 1).reshape(k, -1)  # (k,(i,j,t))
+    scale = np.abs(basis_cm).max(axis=1)
+    scale[scale == 0] = 1.0
+    beta_std = np.sqrt(np.mean(betas**2, axis=0))
+
+    arrays = dict(
+        format_version=np.array(1),
+        kinematics=np.array(kinematics),
+        template=template.astype(np.float32),
+        faces=faces.astype(np.int32),
+        vertex_parts=vertex_parts.astype(np.int16),
+        face_parts=fparts.astype(np.int16),
+        parents=parents.astype(np.int16),
+        part_names=np.array(list(part_names)),
+        pose_coef=np.concatenate([c.ravel() for c in coefs]).astype(np.float16),
+        pose_coef_sizes=np.array([c.shape for c in coefs], dtype=np.int64),
+        shape_basis=(basis_cm / scale[:, None]).astype(np.float16),
+        shape_scale=scale.astype(np.float32),
+        beta_std=beta_std.astype(np.float32),
+    )
+    # float16 round trip of the pose coefficients: keep float32 where float16 loses precision
+    back = arrays["pose_coef"].astype(np.float64)
+    flat = np.concatenate([c.ravel() for c in coefs])
+    if np.max(np.abs(back - flat)) > 1e-5:
+        arrays["pose_coef"] = flat.astype(np.float32)
+
+    # -- joint regressor and rest placement ----------------------------------------------------
+    progress("joints", 0.9)
+    jm = [shape_meshes]
+    jj = [np.asarray(shape_joints, dtype=np.float64)]
+    if pose_joints is not None:
+        jm.append(pose_meshes)
+        jj.append(np.asarray(pose_joints, dtype=np.float64))
+    jreg = scape.fit_joint_regressor(template, np.concatenate(jm), np.concatenate(jj)).tocoo()
+    n_j = jj[0].shape[1]
+    arrays.update(
+        jreg_rows=jreg.row.astype(np.int32),
+        jreg_cols=jreg.col.astype(np.int32),
+        jreg_vals=jreg.data.astype(np.float32),
+        jreg_shape=np.array([n_j, len(template)]),
+        rest_offset=np.zeros(3),
+        rest_offset_basis=np.zeros((3, k)),
+    )
+    offset, offset_basis = _rest_placement(arrays, template, shape_meshes, betas)
+    arrays["rest_offset"], arrays["rest_offset_basis"] = offset, offset_basis
+
+    meta = dict(
+        format_version=1,
+        source=source,
+        kinematics=kinematics,
+        vertices=int(len(template)),
+        faces=int(n_faces),
+        parts=int(n_parts),
+        pose_meshes=int(len(pose_meshes)),
+        shape_meshes=int(len(shape_meshes)),
+        n_betas=int(k),
+        variance_kept=float(explained[k - 1]),
+        variance_explained=[float(x) for x in explained[: min(len(explained), 50)]],
+        pose_rotations=rotations_from,
+        pose_features="entries of R_p^T R_q - I for the joints adjacent to each part",
+        pose_regression_rms_m=pose_fit_rms,
+        smooth_weight=smooth_weight,
+        ridge=ridge,
+    )
+    arrays["metadata"] = np.array(json.dumps(meta))
+    progress("done", 1.0)
+    return arrays
+
+
+def _slices(face_parts, n_parts):
+    counts = np.bincount(face_parts, minlength=n_parts)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    return [(int(starts[i]), int(starts[i + 1])) for i in range(n_parts)]
+
+
+def _rest_placement(arrays, template, shape_meshes, betas):
+    """Affine placement of the rest mesh: translation = t0 + Tb beta.
+
+    t0 makes beta = 0 land exactly on the template; Tb is the least-squares fit of the shape
+    set's own placements (mean offset between each body and its anchored reconstruction).
+    """
+    from scapecap.body.model import AxisAngleKinematics, ScapeModel
+
+    tmp = dict(arrays)
+    tmp["kinematics"] = np.array("axis_angle")
+    m = ScapeModel(tmp, kinematics=AxisAngleKinematics(arrays["parents"]))
+    t0 = np.mean(template - m._rest0, axis=0)
+    recon = m._rest0 + np.einsum("nk,kvc->nvc", betas, m._rest_basis)
+    ti = np.mean(shape_meshes - recon, axis=1) - t0  # (N,3)
+    tb, *_ = np.linalg.lstsq(betas, ti, rcond=None)  # (k,3)
+    return t0, tb.T
+
+
+def project_shapes(model, meshes, smooth_weight=None):
+    """Shape coefficients of rest-pose bodies by eq. 3 and projection on the PCA basis.
+
+    Parameters
+    ----------
+    model : ScapeModel
+    meshes : (N, V, 3) float, bodies in the rest pose, in correspondence with the template.
+
+    Returns
+    -------
+    betas : (N, n_betas) float64
+    """
+    meshes = np.asarray(meshes, dtype=np.float64)
+    if meshes.ndim != 3 or meshes.shape[1:] != (model.n_vertices, 3):
+        raise ValueError(f"meshes must be (N, {model.n_vertices}, 3); got {meshes.shape}")
+    sw = model.metadata.get("smooth_weight", 1e-2) if smooth_weight is None else smooth_weight
+    rest = scape.triangle_edges(model.template.astype(np.float64), model.faces)
+    pairs = scape.same_part_face_adjacency(model.faces, model.face_parts)
+    solver = scape.DeformationSolver(rest, pairs, smooth_weight=sw)
+    basis = model._basis.astype(np.float64)  # (k, 9F) coordinate-major
+    out = []
+    for s in range(0, len(meshes), 16):
+        d = solver.solve(scape.triangle_edges(meshes[s : s + 16], model.faces))  # (n,F,3,3)
+        x = (d - np.eye(3)).transpose(0, 2, 3, 1).reshape(len(d), -1)
+        out.append(x @ basis.T)
+    return np.concatenate(out)

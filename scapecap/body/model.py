@@ -1,0 +1,356 @@
+"""The learned SCAPE body model: loading, saving and mesh synthesis (paper eq. 4).
+
+``ScapeModel`` holds the arrays of a model file and evaluates meshes from
+``(beta, pose, translation)``; the maths lives in `scapecap.body.scape`.
+
+A mesh is built in four steps (all batched over hypotheses):
+
+1. rest joints of the shape: ``joints_rest(beta)``, regressed from the rest mesh of beta, which is
+   affine in beta and precomputed per component at load time;
+2. forward kinematics of the pose: part rotations ``R`` (P, 3, 3) and posed joints;
+3. target edges ``e_t = R_p(t) D_t(beta) Q_t(R) dx_t`` (eq. 1; ``D = mu + U beta`` with mu the
+   identity, ``Q dx`` from the linear pose regression), and the factorized solve of eq. 4;
+4. placement: the mesh is translated so that its regressed root joint lies at the posed root
+   joint plus ``translation``.
+
+Units are meters; world frame +Z up (DESIGN.md). Pose vectors are the skeleton's joint angles
+(radians, see ``model.dof_names`` and ``model.pose_limits``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from scapecap.errors import InputError
+from scapecap.body import scape
+
+FORMAT_VERSION = 1
+DEFAULT_PATH = Path(__file__).resolve().parent.parent / "data" / "scape_default.npz"
+
+__all__ = ["ScapeModel", "AxisAngleKinematics", "DEFAULT_PATH", "FORMAT_VERSION"]
+
+
+def _rodrigues(aa):
+    """Rotation matrices from axis-angle vectors ``(..., 3)`` -> ``(..., 3, 3)``."""
+    aa = np.asarray(aa, dtype=np.float64)
+    th = np.linalg.norm(aa, axis=-1)[..., None, None]
+    k = np.zeros(aa.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2] = -aa[..., 2], aa[..., 1]
+    k[..., 1, 0], k[..., 1, 2] = aa[..., 2], -aa[..., 0]
+    k[..., 2, 0], k[..., 2, 1] = -aa[..., 1], aa[..., 0]
+    safe = np.where(th < 1e-12, 1.0, th)
+    s = np.where(th < 1e-12, 1.0, np.sin(safe) / safe)
+    c = np.where(th < 1e-12, 0.5, (1 - np.cos(safe)) / safe**2)
+    return np.eye(3) + s * k + c * (k @ k)
+
+
+class AxisAngleKinematics:
+    """A generic kinematic tree: one axis-angle (3 DOF) per part, relative to its parent.
+
+    Used for models learned from user meshes on a non-MakeHuman skeleton and in tests.
+    ``R_p = R_parent(p) exp([a_p]x)``; joint p (where part p hangs from its parent) moves
+    rigidly with the parent: ``j_p = j_parent + R_parent (j_p^rest - j_parent^rest)``; the root
+    joint stays at its rest position.
+
+    Parameters
+    ----------
+    parents : (P,) int, -1 for the root (index 0), parents before children.
+    """
+
+    name = "axis_angle"
+
+    def __init__(self, parents, part_names=None):
+        self.parents = np.asarray(parents, dtype=np.int64)
+        p = len(self.parents)
+        self.part_names = list(part_names) if part_names is not None else [f"part{i}" for i in range(p)]
+        self.joint_names = list(self.part_names)
+        self.n_dof = 3 * p
+        self.dof_names = [f"{n}_{a}" for n in self.part_names for a in "xyz"]
+        self.lower = np.full(self.n_dof, -np.pi)
+        self.upper = np.full(self.n_dof, np.pi)
+
+    def forward_kinematics(self, pose, joints_rest):
+        """Part rotations ``(..., P, 3, 3)`` and posed joints ``(..., P, 3)``."""
+        pose = np.asarray(pose, dtype=np.float64)
+        jr = np.asarray(joints_rest, dtype=np.float64)
+        p = len(self.parents)
+        local = _rodrigues(pose.reshape(pose.shape[:-1] + (p, 3)))
+        rot = np.empty_like(local)
+        jt = np.empty(np.broadcast_shapes(pose.shape[:-1], jr.shape[:-2]) + (p, 3))
+        for i, par in enumerate(self.parents):
+            if par < 0:
+                rot[..., i, :, :] = local[..., i, :, :]
+                jt[..., i, :] = jr[..., i, :]
+            else:
+                rot[..., i, :, :] = rot[..., par, :, :] @ local[..., i, :, :]
+                d = jr[..., i, :] - jr[..., par, :]
+                jt[..., i, :] = jt[..., par, :] + np.einsum("...ij,...j->...i", rot[..., par, :, :], d)
+        return rot, jt
+
+
+def _kinematics_from(arrays):
+    """The kinematics object named in a model file."""
+    name = str(arrays["kinematics"])
+    parents = arrays["parents"]
+    names = [str(s) for s in arrays["part_names"]]
+    if name == "axis_angle":
+        return AxisAngleKinematics(parents, names)
+    if name == "makehuman15":
+        from scapecap.body import skeleton  # provided by the body stage
+
+        return skeleton.kinematics()
+    raise InputError(f"model file: unknown kinematics {name!r}")
+
+
+class ScapeModel:
+    """A SCAPE body model (shape space, pose-deformation regression, fixed eq.-4 solver).
+
+    Build with `ScapeModel.load` (a ``.npz`` model file) or `ScapeModel.from_arrays`.
+
+    Attributes
+    ----------
+    faces : (F, 3) int32, triangles (sorted by body part).
+    template : (V, 3) float32, meters, the template mesh in its rest pose.
+    part_labels : (V,) int, body part of each vertex; ``face_parts`` (F,) per triangle.
+    part_names, joint_names : list of str
+    n_betas : int; beta_std : (n_betas,) float, RMS of the training bodies' coefficients
+        (prior std; beta = 0 is the template body).
+    n_dof : int; pose_limits : (n_dof, 2) float radians, [lower, upper].
+    lowres : ScapeModel or None, the decimated model; ``lowres.to_full`` maps its meshes to
+        full resolution.
+    metadata : dict
+    """
+
+    def __init__(self, arrays, kinematics=None):
+        a = {k: arrays[k] for k in arrays}
+        self._arrays = a
+        self.metadata = json.loads(str(a["metadata"])) if "metadata" in a else {}
+        self.template = np.asarray(a["template"], dtype=np.float32)
+        self.faces = np.asarray(a["faces"], dtype=np.int32)
+        self.part_labels = np.asarray(a["vertex_parts"], dtype=np.int64)
+        self.face_parts = np.asarray(a["face_parts"], dtype=np.int64)
+        self.parents = np.asarray(a["parents"], dtype=np.int64)
+        self.part_names = [str(s) for s in a["part_names"]]
+        self.kinematics = kinematics if kinematics is not None else _kinematics_from(a)
+        self.joint_names = list(getattr(self.kinematics, "joint_names", self.part_names))
+        self.n_vertices = len(self.template)
+        self.n_faces = len(self.faces)
+        self.n_parts = len(self.parents)
+        self.root = int(np.nonzero(self.parents < 0)[0][0])
+        self.neighbors = scape.part_neighbors(self.parents)
+        # pose regression blocks
+        sizes = np.asarray(a["pose_coef_sizes"], dtype=np.int64)  # (P, 2) rows, cols
+        flat = np.asarray(a["pose_coef"], dtype=np.float32)
+        self._coefs, off = [], 0
+        for r, c in sizes:
+            self._coefs.append(flat[off : off + r * c].reshape(r, c))
+            off += r * c
+        counts = np.bincount(self.face_parts, minlength=self.n_parts)
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        self._slices = [(int(starts[i]), int(starts[i + 1])) for i in range(self.n_parts)]
+        self._rest_cm = np.ascontiguousarray(
+            scape.triangle_edges(self.template.astype(np.float64), self.faces).transpose(1, 2, 0)
+        ).astype(np.float32)  # (3, 2, F)
+        # shape space (stored float16 with per-component scale)
+        scale = np.asarray(a["shape_scale"], dtype=np.float32)
+        self._basis = np.asarray(a["shape_basis"], dtype=np.float32) * scale[:, None]  # (k, 9F)
+        self.n_betas = len(scale)
+        self.beta_std = np.asarray(a["beta_std"], dtype=np.float64)
+        # joints and placement
+        self.joint_regressor = sp.csr_matrix(
+            (a["jreg_vals"].astype(np.float64), (a["jreg_rows"], a["jreg_cols"])),
+            shape=(int(a["jreg_shape"][0]), self.n_vertices),
+        )
+        self._rest_offset = np.asarray(a["rest_offset"], dtype=np.float64)  # (3,)
+        self._rest_offset_basis = np.asarray(a["rest_offset_basis"], dtype=np.float64)  # (3, k)
+        self.solver = scape.MeshSolver(self.faces, self.n_vertices)
+        # rest mesh, affine in beta: Y(beta) = Y0 + sum_k beta_k Yk (anchored; offset added later)
+        eye = np.zeros((1, 3, 3, self.n_faces), np.float32)
+        eye[0, [0, 1, 2], [0, 1, 2]] = 1.0
+        d = np.concatenate([eye, self._basis.reshape(self.n_betas, 3, 3, self.n_faces)])
+        e = np.einsum("bijt,jkt->bikt", d, self._rest_cm)  # D dx
+        y = self.solver.solve(e).astype(np.float64)
+        self._rest0, self._rest_basis = y[0], y[1:]  # (V,3), (k,V,3)
+        self._rest_jreg0 = self.joint_regressor @ self._rest0
+        self._rest_jregb = np.stack([self.joint_regressor @ yk for yk in self._rest_basis])
+        self.n_dof = int(self.kinematics.n_dof)
+        self.dof_names = list(getattr(self.kinematics, "dof_names", [f"dof{i}" for i in range(self.n_dof)]))
+        self.pose_limits = np.stack([self.kinematics.lower, self.kinematics.upper], axis=1)
+        self.lowres = None
+        self.to_full = None  # for a low-res model: (V_full, 3) face index + barycentrics
+        if "lowres/template" in a:
+            sub = {k[len("lowres/") :]: v for k, v in a.items() if k.startswith("lowres/")}
+            for k in ("kinematics", "parents", "part_names", "metadata"):
+                if k not in sub and k in a:
+                    sub[k] = a[k]
+            self.lowres = ScapeModel(sub, kinematics=self.kinematics)
+            self.lowres.vertex_map = np.asarray(a["lowres_vertex_map"], dtype=np.int64)
+            self.lowres.bary_faces = np.asarray(a["lowres_bary_faces"], dtype=np.int64)
+            self.lowres.bary_weights = np.asarray(a["lowres_bary_weights"], dtype=np.float32)
+
+    # ------------------------------------------------------------------ construction / io
+    @classmethod
+    def from_arrays(cls, arrays, kinematics=None):
+        """Model from a dict of arrays (the contents of a model file)."""
+        return cls(arrays, kinematics=kinematics)
+
+    @classmethod
+    def load(cls, path=None):
+        """Load a model file (``.npz``); ``None`` loads the embedded default model.
+
+        Raises
+        ------
+        InputError
+            If the file is missing or not a SCAPE model file.
+        """
+        p = Path(path) if path is not None else DEFAULT_PATH
+        if not p.is_file():
+            hint = " (run `make model` to build the default model)" if path is None else ""
+            raise InputError(f"{p}: SCAPE model file not found{hint}")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except Exception as exc:  # noqa: BLE001 - any unreadable file is a user error
+            raise InputError(f"{p}: not a readable .npz model file ({exc})") from None
+        if "format_version" not in arrays or int(arrays["format_version"]) != FORMAT_VERSION:
+            raise InputError(f"{p}: not a scapecap SCAPE model file of format_version {FORMAT_VERSION}")
+        return cls(arrays)
+
+    def save(self, path):
+        """Write the model (compressed ``.npz``) atomically."""
+        save_arrays(path, self._arrays)
+
+    # ------------------------------------------------------------------ input checks
+    def _check(self, betas, poses, translations, batch):
+        nb, nd = self.n_betas, self.n_dof
+        b = np.asarray(betas, dtype=np.float64)
+        q = np.asarray(poses, dtype=np.float64)
+        t = np.asarray(translations, dtype=np.float64)
+        if batch:
+            if b.ndim != 2 or b.shape[1] != nb:
+                raise ValueError(f"betas must be (B, {nb}); got {b.shape}")
+            n = len(b)
+            if q.shape != (n, nd):
+                raise ValueError(f"poses must be ({n}, {nd}); got {q.shape}")
+            if t.shape != (n, 3):
+                raise ValueError(f"translations must be ({n}, 3); got {t.shape}")
+        else:
+            if b.shape != (nb,):
+                raise ValueError(f"beta must be ({nb},); got {b.shape}")
+            if q.shape != (nd,):
+                raise ValueError(f"pose must be ({nd},); got {q.shape}")
+            if t.shape != (3,):
+                raise ValueError(f"translation must be (3,); got {t.shape}")
+        for name, x in (("beta", b), ("pose", q), ("translation", t)):
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"{name} contains NaN or infinite values")
+        return b, q, t
+
+    # ------------------------------------------------------------------ evaluation
+    def rest_joints(self, betas):
+        """Rest-pose joint centres of shapes ``(B, k) -> (B, J, 3)`` (world, meters)."""
+        b = np.atleast_2d(np.asarray(betas, dtype=np.float64))
+        off = self._rest_offset + b @ self._rest_offset_basis.T  # (B,3)
+        return self._rest_jreg0 + np.einsum("bk,kjc->bjc", b, self._rest_jregb) + off[:, None, :]
+
+    def _synthesize(self, betas, poses, translations, chunk=16):
+        n = len(betas)
+        out = np.empty((n, self.n_vertices, 3), dtype=np.float32)
+        for s in range(0, n, chunk):
+            b = betas[s : s + chunk]
+            jr = self.rest_joints(b)
+            rot, joints = self.kinematics.forward_kinematics(poses[s : s + chunk], jr)
+            y = self._mesh_from_rotations(b, rot)
+            root = self.joint_regressor[self.root] @ y.transpose(1, 0, 2).reshape(self.n_vertices, -1)
+            shift = joints[:, self.root, :] + translations[s : s + chunk] - root.reshape(-1, 3)
+            out[s : s + chunk] = y + shift[:, None, :].astype(np.float32)
+        return out
+
+    def _mesh_from_rotations(self, betas, rotations):
+        """Anchored eq.-4 solution ``(B, V, 3)`` for shapes ``(B, k)`` and part rotations."""
+        n = len(betas)
+        feats = scape.pose_features(rotations, self.neighbors)
+        eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._slices)
+        if np.any(betas):
+            d = (betas.astype(np.float32) @ self._basis).reshape(n, 3, 3, self.n_faces)
+            d[:, [0, 1, 2], [0, 1, 2]] += 1.0
+            eq = np.einsum("bijt,bjkt->bikt", d, eq)  # D (Q dx)
+        rt = rotations.astype(np.float32).transpose(0, 2, 3, 1)[..., self.face_parts]  # (B,3,3,F)
+        e = np.einsum("bijt,bjkt->bikt", rt, eq)  # R (D Q dx)
+        return self.solver.solve(e)
+
+    def meshes(self, betas, poses, translations):
+        """Meshes for a batch of hypotheses.
+
+        Parameters
+        ----------
+        betas : (B, n_betas) float
+        poses : (B, n_dof) float, radians
+        translations : (B, 3) float, meters, world frame
+
+        Returns
+        -------
+        vertices : (B, V, 3) float32, meters, world frame.
+        """
+        b, q, t = self._check(betas, poses, translations, batch=True)
+        return self._synthesize(b, q, t)
+
+    def mesh(self, beta, pose, translation):
+        """One mesh ``(V, 3)`` float32 (meters, world) from beta ``(n_betas,)``, pose ``(n_dof,)``
+        radians and translation ``(3,)`` meters."""
+        b, q, t = self._check(beta, pose, translation, batch=False)
+        return self._synthesize(b[None], q[None], t[None])[0]
+
+    def joints(self, beta, pose, translation):
+        """Joint centres ``(J, 3)`` (names in ``joint_names``), regressed from the mesh."""
+        v = self.mesh(beta, pose, translation)
+        return np.asarray(self.joint_regressor @ v.astype(np.float64))
+
+    def joints_batch(self, betas, poses, translations):
+        """Joint centres ``(B, J, 3)`` of a batch of hypotheses, regressed from the meshes."""
+        v = self.meshes(betas, poses, translations).astype(np.float64)
+        return np.einsum("jv,bvc->bjc", self.joint_regressor.toarray(), v)
+
+    def tpose(self, beta):
+        """Rest-pose mesh ``(V, 3)`` of a shape (zero pose, zero translation), meters."""
+        b, _, _ = self._check(beta, np.zeros(self.n_dof), np.zeros(3), batch=False)
+        off = self._rest_offset + self._rest_offset_basis @ b
+        return (self._rest0 + np.einsum("k,kvc->vc", b, self._rest_basis) + off).astype(np.float32)
+
+    def upsample(self, vertices_low):
+        """Full-resolution vertices ``(..., V_full, 3)`` from this low-res model's ``(..., V, 3)``
+        (barycentric map; only on ``model.lowres``)."""
+        if getattr(self, "bary_faces", None) is None:
+            raise ValueError("upsample is only available on a low-resolution model (model.lowres)")
+        v = np.asarray(vertices_low)
+        tri = v[..., self.faces[self.bary_faces], :]  # (..., Vf, 3, 3)
+        return np.einsum("...vkc,vk->...vc", tri, self.bary_weights)
+
+    def summary(self):
+        """Counts as a dict (for reports)."""
+        return dict(
+            vertices=self.n_vertices, faces=self.n_faces, parts=self.n_parts,
+            betas=self.n_betas, dof=self.n_dof,
+        )
+
+
+def save_arrays(path, arrays):
+    """Write a dict of arrays as a compressed ``.npz`` atomically."""
+    from scapecap.io.files import atomic_write_bytes
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def load_time(path=None):
+    """Seconds to load a model file (for the benchmark)."""
+    t = time.perf_counter()
+    ScapeModel.load(path)
+    return time.perf_counter() - t

@@ -1,0 +1,112 @@
+"""SCAPE maths and model on the synthetic articulated tube (exact, fast)."""
+
+import numpy as np
+import pytest
+
+from scapecap.body import learn, scape, tube
+from scapecap.body.model import ScapeModel
+from scapecap.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def data():
+    return tube.tube_dataset(np.random.default_rng(0), n_poses=40, n_shapes=30)
+
+
+@pytest.fixture(scope="module")
+def model(data):
+    arr = learn.learn_arrays(
+        data["template"], data["faces"], data["vertex_parts"], data["parents"], ["a", "b", "c"],
+        data["pose_meshes"], data["shape_meshes"], data["shape_joints"],
+        pose_rotations=data["pose_rotations"], pose_joints=data["pose_joints"],
+    )
+    return ScapeModel.from_arrays(arr)
+
+
+def test_procrustes_recovers_rotations(data):
+    rot = scape.procrustes_rotations(
+        data["template"], data["pose_meshes"][:5], data["vertex_parts"], 3
+    )
+    # the middle of each segment moves rigidly; Procrustes is close to the skeleton rotation
+    ang = np.arccos(np.clip((np.einsum("kpij,kpij->kp", rot, data["pose_rotations"][:5]) - 1) / 2, -1, 1))
+    assert ang.max() < 0.15
+    np.testing.assert_allclose(rot[0], np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-9)
+
+
+def test_deformation_solver_exact_for_affine():
+    v, f, parts, _, _ = tube.tube_template()
+    a = scape.triangle_edges(v, f)
+    m = np.array([[1.1, 0.2, 0.0], [0.0, 0.9, 0.1], [0.05, 0.0, 1.2]])
+    pairs = scape.same_part_face_adjacency(f, scape.face_parts_from_vertex_parts(f, parts))
+    x = scape.DeformationSolver(a, pairs, reg_weight=1e-9).solve(np.einsum("ij,tje->tie", m, a)[None])
+    np.testing.assert_allclose(np.einsum("tij,tje->tie", x[0], a), np.einsum("ij,tje->tie", m, a), atol=1e-6)
+
+
+def test_rest_mesh_is_template(model, data):
+    z = np.zeros(model.n_betas)
+    np.testing.assert_allclose(model.mesh(z, np.zeros(model.n_dof), np.zeros(3)), data["template"], atol=1e-4)
+    np.testing.assert_allclose(model.tpose(z), data["template"], atol=1e-4)
+
+
+def test_heldout_poses(model, data):
+    rng = np.random.default_rng(1)
+    z = np.zeros(model.n_betas)
+    for _ in range(5):
+        q = rng.uniform(-0.9, 0.9, 9)
+        gt, _, _ = tube.tube_pose(data["template"], data["joints"], q, data["parents"])
+        err = np.linalg.norm(model.mesh(z, q, np.zeros(3)) - gt, axis=1).mean()
+        assert err < 1e-3
+
+
+def test_heldout_shapes_projected(model, data):
+    rng = np.random.default_rng(2)
+    params = np.column_stack([rng.uniform(0.85, 1.15, 4), rng.uniform(0.7, 1.4, (4, 3))])
+    meshes = np.array([tube.tube_shape(data["template"], data["joints"], p)[0] for p in params])
+    betas = learn.project_shapes(model, meshes)
+    for b, gt in zip(betas, meshes):
+        assert np.linalg.norm(model.tpose(b) - gt, axis=1).mean() < 2e-3
+
+
+def test_translation_and_joints(model, data):
+    z = np.zeros(model.n_betas)
+    q = np.zeros(model.n_dof)
+    t = np.array([0.3, -0.2, 0.1])
+    np.testing.assert_allclose(model.mesh(z, q, t), data["template"] + t, atol=1e-4)
+    np.testing.assert_allclose(model.joints(z, q, t), data["joints"] + t, atol=2e-3)
+
+
+def test_batch_matches_single(model):
+    rng = np.random.default_rng(3)
+    b = rng.normal(size=(3, model.n_betas)) * model.beta_std
+    q = rng.uniform(-0.5, 0.5, (3, model.n_dof))
+    t = rng.normal(size=(3, 3))
+    many = model.meshes(b, q, t)
+    for i in range(3):
+        np.testing.assert_allclose(many[i], model.mesh(b[i], q[i], t[i]), atol=1e-5)
+
+
+def test_bad_input(model):
+    z = np.zeros(model.n_betas)
+    q = np.zeros(model.n_dof)
+    with pytest.raises(ValueError, match=rf"\({model.n_betas},\)"):
+        model.mesh(np.zeros(model.n_betas + 1), q, np.zeros(3))
+    with pytest.raises(ValueError, match=rf"\({model.n_dof},\)"):
+        model.mesh(z, np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match="NaN"):
+        model.mesh(z, np.full(model.n_dof, np.nan), np.zeros(3))
+    with pytest.raises(ValueError, match=r"\(B, "):
+        model.meshes(z, q, np.zeros(3))
+
+
+def test_save_load_roundtrip(model, tmp_path):
+    p = tmp_path / "m.npz"
+    model.save(p)
+    m2 = ScapeModel.load(p)
+    rng = np.random.default_rng(4)
+    b, q = rng.normal(size=model.n_betas) * model.beta_std, rng.uniform(-0.5, 0.5, model.n_dof)
+    np.testing.assert_allclose(m2.mesh(b, q, np.zeros(3)), model.mesh(b, q, np.zeros(3)), atol=1e-6)
+
+
+def test_missing_model_file(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        ScapeModel.load(tmp_path / "nope.npz")
