@@ -8,12 +8,13 @@ optional ``progress(stage: str, fraction: float)`` callback.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 
 from scapecap.body import scape
 
-__all__ = ["learn_arrays", "sort_faces_by_part"]
+__all__ = ["learn_arrays", "learn_model", "TrainingSet", "project_shapes", "sort_faces_by_part"]
 
 
 def sort_faces_by_part(faces, face_parts):
@@ -256,3 +257,81 @@ def project_shapes(model, meshes, smooth_weight=None):
         x = (d - np.eye(3)).transpose(0, 2, 3, 1).reshape(len(d), -1)
         out.append(x @ basis.T)
     return np.concatenate(out)
+
+
+@dataclass
+class TrainingSet:
+    """Registered meshes for learning (all in correspondence with ``template``; meters, world).
+
+    Attributes
+    ----------
+    template : (V, 3); faces : (F, 3); vertex_parts : (V,); parents : (P,); part_names : list
+    pose_meshes : (K, V, 3), the template body in K poses
+    shape_meshes : (N, V, 3), N bodies in the template pose
+    shape_joints : (N, J, 3), their joint centres
+    pose_rotations : (K, P, 3, 3) or None (Procrustes); pose_joints : (K, J, 3) or None
+    kinematics : str, the skeleton's name in the model file
+    source : str, for the metadata
+    """
+
+    template: np.ndarray
+    faces: np.ndarray
+    vertex_parts: np.ndarray
+    parents: np.ndarray
+    part_names: list
+    pose_meshes: np.ndarray
+    shape_meshes: np.ndarray
+    shape_joints: np.ndarray
+    pose_rotations: np.ndarray | None = None
+    pose_joints: np.ndarray | None = None
+    kinematics: str = "axis_angle"
+    source: str = ""
+
+
+def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, progress=None,
+                **options):
+    """Learn the full model and (if ``lowres_faces``) the low-resolution one, as file arrays.
+
+    The low-resolution template is the full template decimated by `lowres.decimate`; its
+    model is learned from the same training meshes restricted to the kept vertices, and the
+    file also stores the barycentric map from full vertices to low-resolution triangles.
+
+    Returns
+    -------
+    arrays : dict of numpy arrays (low-resolution ones under ``lowres/``).
+    """
+    progress = progress or _noop
+
+    def sub(lo, hi):
+        return lambda stage, x: progress(stage, lo + (hi - lo) * x)
+
+    common = dict(
+        kinematics=ts.kinematics, variance=variance, n_components=n_components, source=ts.source,
+        pose_rotations=ts.pose_rotations, pose_joints=ts.pose_joints, **options,
+    )
+    frac = 0.75 if lowres_faces else 1.0
+    arrays = learn_arrays(
+        ts.template, ts.faces, ts.vertex_parts, ts.parents, ts.part_names,
+        ts.pose_meshes, ts.shape_meshes, ts.shape_joints, progress=sub(0.0, frac), **common,
+    )
+    if not lowres_faces:
+        return arrays
+    from scapecap.body import lowres
+
+    progress("decimate", frac)
+    keep, faces_low = lowres.decimate(ts.template, ts.faces, lowres_faces, ts.vertex_parts)
+    common["n_components"] = int(json.loads(str(arrays["metadata"]))["n_betas"])
+    low = learn_arrays(
+        ts.template[keep], faces_low, ts.vertex_parts[keep], ts.parents, ts.part_names,
+        ts.pose_meshes[:, keep], ts.shape_meshes[:, keep], ts.shape_joints,
+        progress=sub(frac + 0.05, 0.98), **common,
+    )
+    fi, w, _ = lowres.barycentric_map(ts.template, ts.template[keep], low["faces"])
+    for key, val in low.items():
+        if key not in ("format_version", "kinematics", "parents", "part_names"):
+            arrays["lowres/" + key] = val
+    arrays["lowres_vertex_map"] = keep.astype(np.int32)
+    arrays["lowres_bary_faces"] = fi.astype(np.int32)
+    arrays["lowres_bary_weights"] = w.astype(np.float32)
+    progress("done", 1.0)
+    return arrays

@@ -110,3 +110,22 @@ def test_save_load_roundtrip(model, tmp_path):
 def test_missing_model_file(tmp_path):
     with pytest.raises(InputError, match="not found"):
         ScapeModel.load(tmp_path / "nope.npz")
+
+
+def test_lowres_model(data):
+    ts = learn.TrainingSet(
+        data["template"], data["faces"], data["vertex_parts"], data["parents"], ["a", "b", "c"],
+        data["pose_meshes"], data["shape_meshes"], data["shape_joints"],
+        pose_rotations=data["pose_rotations"], pose_joints=data["pose_joints"],
+    )
+    m = ScapeModel.from_arrays(learn.learn_model(ts, lowres_faces=600))
+    lo = m.lowres
+    assert lo is not None and lo.n_faces <= 600 and lo.n_betas == m.n_betas
+    z = np.zeros(m.n_betas)
+    q = np.random.default_rng(5).uniform(-0.6, 0.6, m.n_dof)
+    full = m.mesh(z, q, np.zeros(3))
+    low = lo.mesh(z, q, np.zeros(3))
+    np.testing.assert_allclose(low, full[lo.vertex_map], atol=3e-3)
+    up = lo.upsample(low)
+    assert up.shape == full.shape
+    assert np.linalg.norm(up - full, axis=1).mean() < 5e-3
