@@ -112,7 +112,6 @@ def learn_arrays(
         q = qsolver.solve(target[s : s + 16])
         q_edges[s : s + 16] = np.einsum("ktij,tje->ktie", q, rest)  # Q dx
         progress("pose deformations", 0.1 + 0.3 * min(1.0, (s + 16) / len(target)))
-    del qsolver
 
     # -- Q_alpha(R): linear regression on the adjacent joints' relative rotations -------------
     progress("pose regression", 0.4)
@@ -123,9 +122,10 @@ def learn_arrays(
     pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 3, 1)) ** 2)))
     del fit, q_edges, target, dy
 
-    # -- eq. 3: D per body (rest pose: R = I, Q = Q_alpha(I) = I) ------------------------------
+    # -- eq. 3: D per body (rest pose: R = I, Q = Q_alpha(I) = I, so the source edges are the
+    # template's again and eq. 2's factorization serves eq. 3 too) ---------------------------
     progress("shape deformations", 0.5)
-    dsolver = scape.DeformationSolver(rest, pairs, smooth_weight=smooth_weight)
+    dsolver = qsolver
     dys = scape.triangle_edges(shape_meshes, faces)
     dmats = np.empty((len(shape_meshes), n_faces, 3, 3))
     for s in range(0, len(dys), 16):

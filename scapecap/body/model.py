@@ -33,7 +33,7 @@ from scapecap.body import scape
 FORMAT_VERSION = 1
 DEFAULT_PATH = Path(__file__).resolve().parent.parent / "data" / "scape_default.npz"
 
-__all__ = ["ScapeModel", "AxisAngleKinematics", "DEFAULT_PATH", "FORMAT_VERSION"]
+__all__ = ["ScapeModel", "AxisAngleKinematics", "MakeHumanKinematics", "DEFAULT_PATH", "FORMAT_VERSION"]
 
 
 def _rodrigues(aa):
@@ -94,6 +94,28 @@ class AxisAngleKinematics:
         return rot, jt
 
 
+class MakeHumanKinematics:
+    """The 15-part MakeHuman skeleton of `scapecap.body.skeleton` (35 joint angles)."""
+
+    name = "makehuman15"
+
+    def __init__(self):
+        from scapecap.body import skeleton
+
+        self._sk = skeleton
+        self.parents = np.asarray(skeleton.PART_PARENTS)
+        self.part_names = list(skeleton.PART_NAMES)
+        self.joint_names = list(skeleton.JOINT_NAMES)
+        self.n_dof = int(skeleton.N_POSE)
+        self.dof_names = list(skeleton.POSE_NAMES)
+        lim = skeleton.pose_limits()
+        self.lower, self.upper = lim[:, 0], lim[:, 1]
+
+    def forward_kinematics(self, pose, joints_rest):
+        """Part rotations ``(..., 15, 3, 3)`` and posed pivots ``(..., 15, 3)`` (no translation)."""
+        return self._sk.forward_kinematics(pose, joints_rest)
+
+
 def _kinematics_from(arrays):
     """The kinematics object named in a model file."""
     name = str(arrays["kinematics"])
@@ -102,9 +124,7 @@ def _kinematics_from(arrays):
     if name == "axis_angle":
         return AxisAngleKinematics(parents, names)
     if name == "makehuman15":
-        from scapecap.body import skeleton  # provided by the body stage
-
-        return skeleton.kinematics()
+        return MakeHumanKinematics()
     raise InputError(f"model file: unknown kinematics {name!r}")
 
 
@@ -138,7 +158,6 @@ class ScapeModel:
         self.parents = np.asarray(a["parents"], dtype=np.int64)
         self.part_names = [str(s) for s in a["part_names"]]
         self.kinematics = kinematics if kinematics is not None else _kinematics_from(a)
-        self.joint_names = list(getattr(self.kinematics, "joint_names", self.part_names))
         self.n_vertices = len(self.template)
         self.n_faces = len(self.faces)
         self.n_parts = len(self.parents)
@@ -167,6 +186,11 @@ class ScapeModel:
             (a["jreg_vals"].astype(np.float64), (a["jreg_rows"], a["jreg_cols"])),
             shape=(int(a["jreg_shape"][0]), self.n_vertices),
         )
+        # rows 0..P-1: part pivots (for the kinematics); rows P..: named joints, if any
+        n_rows = self.joint_regressor.shape[0]
+        self._named_rows = slice(self.n_parts, n_rows) if n_rows > self.n_parts else slice(0, n_rows)
+        self.joint_names = (list(getattr(self.kinematics, "joint_names", self.part_names))
+                            if n_rows > self.n_parts else list(self.part_names))
         self._rest_offset = np.asarray(a["rest_offset"], dtype=np.float64)  # (3,)
         self._rest_offset_basis = np.asarray(a["rest_offset_basis"], dtype=np.float64)  # (3, k)
         self.solver = scape.MeshSolver(self.faces, self.n_vertices)
@@ -254,7 +278,8 @@ class ScapeModel:
 
     # ------------------------------------------------------------------ evaluation
     def rest_joints(self, betas):
-        """Rest-pose joint centres of shapes ``(B, k) -> (B, J, 3)`` (world, meters)."""
+        """Rest-pose pivots (part order) and named joints of shapes, ``(B, k) -> (B, J', 3)``
+        (world, meters; rows as the joint regressor's)."""
         b = np.atleast_2d(np.asarray(betas, dtype=np.float64))
         off = self._rest_offset + b @ self._rest_offset_basis.T  # (B,3)
         return self._rest_jreg0 + np.einsum("bk,kjc->bjc", b, self._rest_jregb) + off[:, None, :]
@@ -265,7 +290,7 @@ class ScapeModel:
         for s in range(0, n, chunk):
             b = betas[s : s + chunk]
             jr = self.rest_joints(b)
-            rot, joints = self.kinematics.forward_kinematics(poses[s : s + chunk], jr)
+            rot, joints = self.kinematics.forward_kinematics(poses[s : s + chunk], jr[:, : self.n_parts])
             y = self._mesh_from_rotations(b, rot)
             root = self.joint_regressor[self.root] @ y.transpose(1, 0, 2).reshape(self.n_vertices, -1)
             shift = joints[:, self.root, :] + translations[s : s + chunk] - root.reshape(-1, 3)
@@ -310,12 +335,12 @@ class ScapeModel:
     def joints(self, beta, pose, translation):
         """Joint centres ``(J, 3)`` (names in ``joint_names``), regressed from the mesh."""
         v = self.mesh(beta, pose, translation)
-        return np.asarray(self.joint_regressor @ v.astype(np.float64))
+        return np.asarray(self.joint_regressor[self._named_rows] @ v.astype(np.float64))
 
     def joints_batch(self, betas, poses, translations):
         """Joint centres ``(B, J, 3)`` of a batch of hypotheses, regressed from the meshes."""
         v = self.meshes(betas, poses, translations).astype(np.float64)
-        return np.einsum("jv,bvc->bjc", self.joint_regressor.toarray(), v)
+        return np.einsum("jv,bvc->bjc", self.joint_regressor[self._named_rows].toarray(), v)
 
     def tpose(self, beta):
         """Rest-pose mesh ``(V, 3)`` of a shape (zero pose, zero translation), meters."""

@@ -176,7 +176,10 @@ class DeformationSolver:
             lap = lap + lap.T
             lap = sp.diags(np.asarray(lap.sum(1)).ravel()) - lap
             m = m + self.w_s * sp.kron(lap, sp.eye(3))
-        self._lu = sla.splu(m.tocsc(), permc_spec="MMD_AT_PLUS_A")
+        self._lu = sla.splu(
+            m.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+            options=dict(SymmetricMode=True),
+        )
         self.n = n
 
     def solve(self, target_edges):
