@@ -118,8 +118,8 @@ def learn_arrays(
     neighbors = scape.part_neighbors(parents)
     feats = scape.pose_features(pose_rotations, neighbors)
     coefs = scape.fit_pose_regression(feats, q_edges, rest, fparts, ridge=ridge)
-    fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 2, 0), _slices(fparts, n_parts))
-    pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 3, 1)) ** 2)))
+    fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 0, 2), _slices(fparts, n_parts))
+    pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 1, 3)) ** 2)))
     del fit, q_edges, target, dy
 
     # -- eq. 3: D per body (rest pose: R = I, Q = Q_alpha(I) = I, so the source edges are the

@@ -174,8 +174,8 @@ class ScapeModel:
         starts = np.concatenate([[0], np.cumsum(counts)])
         self._slices = [(int(starts[i]), int(starts[i + 1])) for i in range(self.n_parts)]
         self._rest_cm = np.ascontiguousarray(
-            scape.triangle_edges(self.template.astype(np.float64), self.faces).transpose(1, 2, 0)
-        ).astype(np.float32)  # (3, 2, F)
+            scape.triangle_edges(self.template.astype(np.float64), self.faces).transpose(1, 0, 2)
+        ).astype(np.float32)  # (3, F, 2)
         # shape space (stored float16 with per-component scale)
         scale = np.asarray(a["shape_scale"], dtype=np.float32)
         self._basis = np.asarray(a["shape_basis"], dtype=np.float32) * scale[:, None]  # (k, 9F)
@@ -198,9 +198,13 @@ class ScapeModel:
         eye = np.zeros((1, 3, 3, self.n_faces), np.float32)
         eye[0, [0, 1, 2], [0, 1, 2]] = 1.0
         d = np.concatenate([eye, self._basis.reshape(self.n_betas, 3, 3, self.n_faces)])
-        e = np.einsum("bijt,jkt->bikt", d, self._rest_cm)  # D dx
+        e = np.einsum("bijt,jtk->bitk", d, self._rest_cm)  # D dx
         y = self.solver.solve(e).astype(np.float64)
         self._rest0, self._rest_basis = y[0], y[1:]  # (V,3), (k,V,3)
+        # placement: the root part's vertices move rigidly with the root (mean over them)
+        self._place_idx = np.nonzero(self.part_labels == self.root)[0]
+        self._place0 = self._rest0[self._place_idx].mean(0)
+        self._placeb = self._rest_basis[:, self._place_idx].mean(1)  # (k, 3)
         self._rest_jreg0 = self.joint_regressor @ self._rest0
         self._rest_jregb = np.stack([self.joint_regressor @ yk for yk in self._rest_basis])
         self.n_dof = int(self.kinematics.n_dof)
@@ -292,8 +296,10 @@ class ScapeModel:
             jr = self.rest_joints(b)
             rot, joints = self.kinematics.forward_kinematics(poses[s : s + chunk], jr[:, : self.n_parts])
             y = self._mesh_from_rotations(b, rot)
-            root = self.joint_regressor[self.root] @ y.transpose(1, 0, 2).reshape(self.n_vertices, -1)
-            shift = joints[:, self.root, :] + translations[s : s + chunk] - root.reshape(-1, 3)
+            # rest centroid of the root part (affine in beta), moved rigidly by the root
+            c_rest = self._place0 + b @ self._placeb + self._rest_offset + b @ self._rest_offset_basis.T
+            c_pose = np.einsum("bij,bj->bi", rot[:, self.root], c_rest - jr[:, self.root]) + joints[:, self.root]
+            shift = c_pose + translations[s : s + chunk] - y[:, self._place_idx].mean(1)
             out[s : s + chunk] = y + shift[:, None, :].astype(np.float32)
         return out
 
@@ -301,13 +307,19 @@ class ScapeModel:
         """Anchored eq.-4 solution ``(B, V, 3)`` for shapes ``(B, k)`` and part rotations."""
         n = len(betas)
         feats = scape.pose_features(rotations, self.neighbors)
-        eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._slices)
+        eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._slices)  # Q dx
         if np.any(betas):
-            d = (betas.astype(np.float32) @ self._basis).reshape(n, 3, 3, self.n_faces)
-            d[:, [0, 1, 2], [0, 1, 2]] += 1.0
-            eq = np.einsum("bijt,bjkt->bikt", d, eq)  # D (Q dx)
-        rt = rotations.astype(np.float32).transpose(0, 2, 3, 1)[..., self.face_parts]  # (B,3,3,F)
-        e = np.einsum("bijt,bjkt->bikt", rt, eq)  # R (D Q dx)
+            d = (betas.astype(np.float32) @ self._basis).reshape(n, 3, 3, self.n_faces, 1)
+            de = np.empty_like(eq)
+            for i in range(3):  # (D Q dx)_i = (delta_ij + d_ij) (Q dx)_j
+                de[:, i] = eq[:, i] + d[:, i, 0] * eq[:, 0] + d[:, i, 1] * eq[:, 1] + d[:, i, 2] * eq[:, 2]
+            eq = de
+        e = np.empty_like(eq)
+        rot = rotations.astype(np.float32)
+        eq2 = eq.reshape(n, 3, -1)
+        e2 = e.reshape(n, 3, -1)
+        for p, (s, t) in enumerate(self._slices):  # R_p (D Q dx) on each part's block
+            np.matmul(rot[:, p], eq2[:, :, 2 * s : 2 * t], out=e2[:, :, 2 * s : 2 * t])
         return self.solver.solve(e)
 
     def meshes(self, betas, poses, translations):

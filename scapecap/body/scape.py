@@ -12,8 +12,9 @@ Array conventions used throughout this module:
   meters, in the frame of the mesh they come from.
 - *deformations* ``(..., F, 3, 3)``: one 3x3 matrix per triangle.
 - *part rotations* ``(..., P, 3, 3)``: world-from-rest rotation of each body part.
-- Synthesis works "coordinate-major" for speed: edges ``(3, 2, F)`` and deformations
-  ``(3, 3, F)`` so that every product is a handful of long vector operations.
+- Synthesis works "coordinate-major" for speed: edges ``(3, F, 2)`` (coordinate, triangle, edge)
+  and deformations ``(3, 3, F)``, so that every product is a handful of long vector operations
+  and the triangles of one part (sorted together) are one contiguous block.
 
 Units are meters, frames as in ``DESIGN.md`` (world: +Z up).
 """
@@ -271,13 +272,13 @@ def fit_pose_regression(features, deformed_edges, rest_edges, face_parts, ridge=
     Returns
     -------
     coefs : list of P arrays (n_p, 6 * n_faces_p): for the faces of part p in increasing index
-        order, the map from features to the (3, 2, n_faces_p) coordinate-major edge offsets.
+        order, the map from features to the (3, n_faces_p, 2) coordinate-major edge offsets.
     """
     y = np.asarray(deformed_edges) - np.asarray(rest_edges)
     coefs = []
     for p, f in enumerate(features):
         idx = np.nonzero(np.asarray(face_parts) == p)[0]
-        yp = y[:, idx].transpose(0, 2, 3, 1).reshape(len(y), -1)  # (K, 3*2*n) coordinate-major
+        yp = y[:, idx].transpose(0, 2, 1, 3).reshape(len(y), -1)  # (K, 3*n*2) coordinate-major
         if f.shape[1] == 0:
             coefs.append(np.zeros((0, yp.shape[1])))
             continue
@@ -294,19 +295,19 @@ def predict_pose_edges(features, coefs, rest_edges_cm, part_slices):
     ----------
     features : list of P arrays (B, n_p)
     coefs : list of P arrays (n_p, 6 n_faces_p), from `fit_pose_regression`.
-    rest_edges_cm : (3, 2, F) float, template edges, faces sorted by part.
+    rest_edges_cm : (3, F, 2) float, template edges, faces sorted by part.
     part_slices : list of P (start, stop), the faces of each part.
 
     Returns
     -------
-    edges : (B, 3, 2, F)
+    edges : (B, 3, F, 2)
     """
     b = len(features[0])
     out = np.empty((b,) + rest_edges_cm.shape, dtype=rest_edges_cm.dtype)
     out[:] = rest_edges_cm
     for f, c, (s, e) in zip(features, coefs, part_slices):
         if c.shape[0]:
-            out[:, :, :, s:e] += (f.astype(c.dtype) @ c).reshape(b, 3, 2, e - s)
+            out[:, :, s:e, :] += (f.astype(c.dtype) @ c).reshape(b, 3, e - s, 2)
     return out
 
 
@@ -351,9 +352,9 @@ def shape_pca(deformations, reference=None, variance=0.95, n_components=None):
 
 # --------------------------------------------------------------------------- eq. 4
 def edge_operator(faces, n_vertices):
-    """Sparse ``G`` with ``(G y)`` = the edges of mesh y, rows ordered (edge j, triangle t).
+    """Sparse ``G`` with ``(G y)`` = the edges of mesh y, rows ordered (triangle t, edge j).
 
-    Row ``j * F + t`` is ``y[f_t,j+1] - y[f_t,0]`` (j = 0, 1).
+    Row ``2 t + j`` is ``y[f_t,j+1] - y[f_t,0]`` (j = 0, 1).
 
     Returns
     -------
@@ -362,9 +363,7 @@ def edge_operator(faces, n_vertices):
     f = np.asarray(faces)
     n = len(f)
     rows = np.repeat(np.arange(2 * n), 2)
-    cols = np.concatenate(
-        [np.stack([f[:, 1], f[:, 0]], 1).ravel(), np.stack([f[:, 2], f[:, 0]], 1).ravel()]
-    )
+    cols = np.stack([f[:, 1], f[:, 0], f[:, 2], f[:, 0]], 1).ravel()
     vals = np.tile([1.0, -1.0], 2 * n)
     return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, n_vertices))
 
@@ -402,7 +401,7 @@ class MeshSolver:
 
         Parameters
         ----------
-        edges_cm : (B, 3, 2, F) float, coordinate-major target edges (rows of G order).
+        edges_cm : (B, 3, F, 2) float, coordinate-major target edges (rows of G order).
 
         Returns
         -------
