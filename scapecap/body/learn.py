@@ -44,6 +44,7 @@ def learn_arrays(
     *,
     pose_rotations=None,
     pose_joints=None,
+    neighbors=None,
     kinematics="axis_angle",
     variance=0.95,
     n_components=None,
@@ -68,6 +69,11 @@ def learn_arrays(
         Part rotations of the pose meshes from the skeleton (forward kinematics of the known
         joint angles); ``None`` estimates them by Procrustes alignment of each part.
     pose_joints : (K, J, 3) float or None, joint centres of the pose meshes (joint regressor).
+    neighbors : list of P lists or None
+        The parts whose relative rotations drive each part's pose deformation; default its
+        neighbours in the tree. Skinned training data should add every part whose skinning
+        weight reaches the part's vertices (see `influence_neighbors`): the deformation is then
+        exactly linear in the features.
     kinematics : str, name stored in the file (``"makehuman15"`` or ``"axis_angle"``).
     variance : float, fraction of shape variance to keep (ignored if ``n_components``).
     n_components : int or None
@@ -113,9 +119,14 @@ def learn_arrays(
         q_edges[s : s + 16] = np.einsum("ktij,tje->ktie", q, rest)  # Q dx
         progress("pose deformations", 0.1 + 0.3 * min(1.0, (s + 16) / len(target)))
 
+    root = int(np.nonzero(parents < 0)[0][0])
+    place_idx = np.nonzero(vertex_parts == root)[0]
+
     # -- Q_alpha(R): linear regression on the adjacent joints' relative rotations -------------
     progress("pose regression", 0.4)
-    neighbors = scape.part_neighbors(parents)
+    if neighbors is None:
+        neighbors = scape.part_neighbors(parents)
+    neighbors = [sorted(set(int(q) for q in nb) - {p}) for p, nb in enumerate(neighbors)]
     feats = scape.pose_features(pose_rotations, neighbors)
     coefs = scape.fit_pose_regression(feats, q_edges, rest, fparts, ridge=ridge)
     fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 0, 2), _slices(fparts, n_parts))
@@ -151,6 +162,8 @@ def learn_arrays(
         vertex_parts=vertex_parts.astype(np.int16),
         face_parts=fparts.astype(np.int16),
         parents=parents.astype(np.int16),
+        pose_neighbors=_neighbor_matrix(neighbors),
+        place_idx=place_idx.astype(np.int32),
         part_names=np.array(list(part_names)),
         pose_coef=np.concatenate([c.ravel() for c in coefs]).astype(np.float16),
         pose_coef_sizes=np.array([c.shape for c in coefs], dtype=np.int64),
@@ -171,7 +184,9 @@ def learn_arrays(
     if pose_joints is not None:
         jm.append(pose_meshes)
         jj.append(np.asarray(pose_joints, dtype=np.float64))
-    jreg = scape.fit_joint_regressor(template, np.concatenate(jm), np.concatenate(jj)).tocoo()
+    jreg = scape.fit_joint_regressor(
+        template, np.concatenate(jm), np.concatenate(jj), reference=jj[0].mean(axis=0)
+    ).tocoo()
     n_j = jj[0].shape[1]
     arrays.update(
         jreg_rows=jreg.row.astype(np.int32),
@@ -183,6 +198,10 @@ def learn_arrays(
     )
     offset, offset_basis = _rest_placement(arrays, template, shape_meshes, betas)
     arrays["rest_offset"], arrays["rest_offset_basis"] = offset, offset_basis
+    c_reg = jreg.tocsr()[root] @ template  # (3,) regressed rest root pivot
+    arrays["place_coef"] = _placement_regression(
+        template, pose_meshes, pose_rotations, pose_joints, place_idx, root, c_reg, feats[root]
+    ).astype(np.float32)
 
     meta = dict(
         format_version=1,
@@ -205,6 +224,87 @@ def learn_arrays(
     arrays["metadata"] = np.array(json.dumps(meta))
     progress("done", 1.0)
     return arrays
+
+
+def _placement_regression(template, pose_meshes, rotations, pose_joints, idx, root, c_rest, feats):
+    """Linear map from the root's pose features to the root-frame offset of the root part's
+    centroid from its rigid motion (skinning blends the root part with its neighbours, so it
+    does not move rigidly). Zero if the pose set's root pivots are unknown.
+
+    Returns
+    -------
+    coef : (n_features_root, 3) float64
+    """
+    if pose_joints is None or feats.shape[1] == 0:
+        return np.zeros((feats.shape[1], 3))
+    pj = np.asarray(pose_joints)[:, root]
+    t = pj - np.median(pj, axis=0)
+    g = np.asarray(rotations)[:, root]
+    mean_y = np.asarray(pose_meshes)[:, idx].mean(axis=1)
+    r = np.einsum("kji,kj->ki", g, mean_y - c_rest - t) - (np.asarray(template)[idx].mean(0) - c_rest)
+    lam = 1e-6 * max(float(np.mean(feats**2)), 1e-12) * len(feats)
+    return np.linalg.solve(feats.T @ feats + lam * np.eye(feats.shape[1]), feats.T @ r)
+
+
+def rigid_root_vertices(template, pose_meshes, pose_rotations, vertex_parts, parents, keep=0.3):
+    """Vertices of the root part that move most rigidly with it over the pose set.
+
+    The mesh is placed in the world by these vertices (see `ScapeModel`): for each vertex the
+    largest deviation over the poses from the root's rigid motion (rotation from
+    ``pose_rotations``, best translation over the current set) is computed, twice, keeping
+    the ``keep`` most rigid fraction.
+
+    Returns
+    -------
+    idx : (n,) int64, vertex indices.
+    """
+    root = int(np.nonzero(np.asarray(parents) < 0)[0][0])
+    idx = np.nonzero(np.asarray(vertex_parts) == root)[0]
+    if len(pose_meshes) == 0:
+        return idx
+    sel = idx
+    g = np.asarray(pose_rotations)[:, root]  # (K,3,3)
+    x = np.asarray(template)[idx]
+    y = np.asarray(pose_meshes)[:, idx]
+    gx = np.einsum("kij,vj->kvi", g, x)
+    local = np.arange(len(idx))
+    for _ in range(2):
+        t = (y[:, local] - gx[:, local]).mean(axis=1, keepdims=True)
+        dev = np.linalg.norm(y - gx - t, axis=2).max(axis=0)
+        local = np.argsort(dev, kind="stable")[: max(3, int(keep * len(idx)))]
+    sel = np.sort(idx[local])
+    return sel
+
+
+def _neighbor_matrix(neighbors):
+    n = len(neighbors)
+    m = np.zeros((n, n), np.int8)
+    for p, nb in enumerate(neighbors):
+        m[p, nb] = 1
+    return m
+
+
+def influence_neighbors(parents, faces, vertex_parts, part_weights, threshold=1e-3):
+    """Parts driving each part's deformation: its tree neighbours plus every part whose
+    skinning weight exceeds ``threshold`` on a vertex of the part's triangles.
+
+    Parameters
+    ----------
+    parents : (P,) int; faces : (F, 3) int; vertex_parts : (V,) int
+    part_weights : (V, P) float, skinning weights summed per part.
+
+    Returns
+    -------
+    neighbors : list of P sorted lists of int
+    """
+    fp = scape.face_parts_from_vertex_parts(faces, vertex_parts)
+    nb = scape.part_neighbors(parents)
+    out = []
+    for p in range(len(parents)):
+        verts = np.unique(np.asarray(faces)[fp == p])
+        infl = np.nonzero(np.asarray(part_weights)[verts].max(axis=0) > threshold)[0]
+        out.append(sorted((set(nb[p]) | set(int(q) for q in infl)) - {p}))
+    return out
 
 
 def _slices(face_parts, n_parts):
@@ -270,6 +370,7 @@ class TrainingSet:
     shape_meshes : (N, V, 3), N bodies in the template pose
     shape_joints : (N, J, 3), their joint centres
     pose_rotations : (K, P, 3, 3) or None (Procrustes); pose_joints : (K, J, 3) or None
+    neighbors : list of P lists or None (see `learn_arrays`)
     kinematics : str, the skeleton's name in the model file
     source : str, for the metadata
     """
@@ -284,6 +385,7 @@ class TrainingSet:
     shape_joints: np.ndarray
     pose_rotations: np.ndarray | None = None
     pose_joints: np.ndarray | None = None
+    neighbors: list | None = None
     kinematics: str = "axis_angle"
     source: str = ""
 
@@ -307,7 +409,8 @@ def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, prog
 
     common = dict(
         kinematics=ts.kinematics, variance=variance, n_components=n_components, source=ts.source,
-        pose_rotations=ts.pose_rotations, pose_joints=ts.pose_joints, **options,
+        pose_rotations=ts.pose_rotations, pose_joints=ts.pose_joints, neighbors=ts.neighbors,
+        **options,
     )
     frac = 0.75 if lowres_faces else 1.0
     arrays = learn_arrays(
@@ -328,7 +431,7 @@ def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, prog
     )
     fi, w, _ = lowres.barycentric_map(ts.template, ts.template[keep], low["faces"])
     for key, val in low.items():
-        if key not in ("format_version", "kinematics", "parents", "part_names"):
+        if key not in ("format_version", "kinematics", "parents", "part_names", "pose_neighbors"):
             arrays["lowres/" + key] = val
     arrays["lowres_vertex_map"] = keep.astype(np.int32)
     arrays["lowres_bary_faces"] = fi.astype(np.int32)

@@ -162,7 +162,10 @@ class ScapeModel:
         self.n_faces = len(self.faces)
         self.n_parts = len(self.parents)
         self.root = int(np.nonzero(self.parents < 0)[0][0])
-        self.neighbors = scape.part_neighbors(self.parents)
+        if "pose_neighbors" in a:
+            self.neighbors = [list(np.nonzero(row)[0]) for row in a["pose_neighbors"]]
+        else:
+            self.neighbors = scape.part_neighbors(self.parents)
         # pose regression blocks
         sizes = np.asarray(a["pose_coef_sizes"], dtype=np.int64)  # (P, 2) rows, cols
         flat = np.asarray(a["pose_coef"], dtype=np.float32)
@@ -202,9 +205,12 @@ class ScapeModel:
         y = self.solver.solve(e).astype(np.float64)
         self._rest0, self._rest_basis = y[0], y[1:]  # (V,3), (k,V,3)
         # placement: the root part's vertices move rigidly with the root (mean over them)
-        self._place_idx = np.nonzero(self.part_labels == self.root)[0]
+        self._place_idx = (np.asarray(a["place_idx"], dtype=np.int64) if "place_idx" in a
+                           else np.nonzero(self.part_labels == self.root)[0])
         self._place0 = self._rest0[self._place_idx].mean(0)
         self._placeb = self._rest_basis[:, self._place_idx].mean(1)  # (k, 3)
+        self._place_coef = (np.asarray(a["place_coef"], dtype=np.float64) if "place_coef" in a
+                            else None)  # (n_features_root, 3)
         self._rest_jreg0 = self.joint_regressor @ self._rest0
         self._rest_jregb = np.stack([self.joint_regressor @ yk for yk in self._rest_basis])
         self.n_dof = int(self.kinematics.n_dof)
@@ -214,7 +220,7 @@ class ScapeModel:
         self.to_full = None  # for a low-res model: (V_full, 3) face index + barycentrics
         if "lowres/template" in a:
             sub = {k[len("lowres/") :]: v for k, v in a.items() if k.startswith("lowres/")}
-            for k in ("kinematics", "parents", "part_names", "metadata"):
+            for k in ("kinematics", "parents", "part_names", "metadata", "pose_neighbors"):
                 if k not in sub and k in a:
                     sub[k] = a[k]
             self.lowres = ScapeModel(sub, kinematics=self.kinematics)
@@ -295,18 +301,24 @@ class ScapeModel:
             b = betas[s : s + chunk]
             jr = self.rest_joints(b)
             rot, joints = self.kinematics.forward_kinematics(poses[s : s + chunk], jr[:, : self.n_parts])
-            y = self._mesh_from_rotations(b, rot)
-            # rest centroid of the root part (affine in beta), moved rigidly by the root
+            feats = scape.pose_features(rot, self.neighbors)
+            y = self._mesh_from_rotations(b, rot, feats)
+            # rest centroid of the root part (affine in beta), moved by the root's rotation about
+            # its pivot, plus the learned non-rigid offset (root frame, linear in its features)
             c_rest = self._place0 + b @ self._placeb + self._rest_offset + b @ self._rest_offset_basis.T
-            c_pose = np.einsum("bij,bj->bi", rot[:, self.root], c_rest - jr[:, self.root]) + joints[:, self.root]
+            local = c_rest - jr[:, self.root]
+            if self._place_coef is not None and self._place_coef.shape[0]:
+                local = local + feats[self.root] @ self._place_coef
+            c_pose = np.einsum("bij,bj->bi", rot[:, self.root], local) + joints[:, self.root]
             shift = c_pose + translations[s : s + chunk] - y[:, self._place_idx].mean(1)
             out[s : s + chunk] = y + shift[:, None, :].astype(np.float32)
         return out
 
-    def _mesh_from_rotations(self, betas, rotations):
+    def _mesh_from_rotations(self, betas, rotations, feats=None):
         """Anchored eq.-4 solution ``(B, V, 3)`` for shapes ``(B, k)`` and part rotations."""
         n = len(betas)
-        feats = scape.pose_features(rotations, self.neighbors)
+        if feats is None:
+            feats = scape.pose_features(rotations, self.neighbors)
         eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._slices)  # Q dx
         if np.any(betas):
             d = (betas.astype(np.float32) @ self._basis).reshape(n, 3, 3, self.n_faces, 1)

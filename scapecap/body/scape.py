@@ -417,7 +417,7 @@ class MeshSolver:
 
 
 # --------------------------------------------------------------------------- joints
-def fit_joint_regressor(template, meshes, joints, n_neighbors=48, ridge=1e-3):
+def fit_joint_regressor(template, meshes, joints, n_neighbors=48, ridge=1e-3, reference=None):
     """Sparse affine joint regressor: each joint as a weighted sum of nearby vertices.
 
     For joint j the candidates are the ``n_neighbors`` template vertices nearest to it; the
@@ -431,6 +431,9 @@ def fit_joint_regressor(template, meshes, joints, n_neighbors=48, ridge=1e-3):
     joints : (N, J, 3) float, their joint centres
     n_neighbors : int
     ridge : float, relative to the mean squared centred coordinate.
+    reference : (J, 3) float or None, joint positions near the template's, to pick the
+        candidate vertices (default: the mean over ``joints``; pass the rest-pose mean when
+        ``meshes`` include posed bodies).
 
     Returns
     -------
@@ -441,7 +444,7 @@ def fit_joint_regressor(template, meshes, joints, n_neighbors=48, ridge=1e-3):
     joints = np.asarray(joints, dtype=np.float64)
     n_j = joints.shape[1]
     rows, cols, vals = [], [], []
-    ref = joints.mean(0)
+    ref = joints.mean(0) if reference is None else np.asarray(reference, dtype=np.float64)
     for j in range(n_j):
         idx = np.argsort(np.sum((template - ref[j]) ** 2, axis=1))[:n_neighbors]
         m = len(idx)

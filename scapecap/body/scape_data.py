@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from scapecap.body import assets, bodies, lbs, skeleton
-from scapecap.body.learn import TrainingSet
+from scapecap.body.learn import TrainingSet, influence_neighbors
 
 __all__ = ["random_poses", "structured_poses", "training_set", "heldout_poses", "heldout_shapes"]
 
@@ -107,7 +107,9 @@ def training_set(seed=0, n_poses=80, n_shapes=300, progress=None):
     sm, sj = _shapes(rng, n_shapes, "train")
     progress("training set", 1.0)
     faces = assets.base_mesh().body_faces
-    return TrainingSet(
+    vparts = skeleton.vertex_parts()
+    neighbors = influence_neighbors(skeleton.PART_PARENTS, faces, vparts, skeleton.part_weights()[:_NB])
+    return TrainingSet(neighbors=neighbors,
         template=template, faces=faces, vertex_parts=skeleton.vertex_parts(),
         parents=np.asarray(skeleton.PART_PARENTS), part_names=list(skeleton.PART_NAMES),
         pose_meshes=pm, shape_meshes=sm, shape_joints=sj, pose_rotations=rot, pose_joints=pj,
