@@ -40,11 +40,12 @@ def heldout_pose_error(model, poses, meshes, align=False):
     return _mean_dist(syn, meshes)
 
 
-def heldout_shape_error(model, meshes, align=False):
-    """Mean vertex error (m) of held-out rest bodies after projection on the shape space."""
+def heldout_shape_error(model, meshes, align=False, method="vertices"):
+    """Mean vertex error (m) of held-out rest bodies after projection on the shape space
+    (`scapecap.body.learn.project_shapes`)."""
     from scapecap.body.learn import project_shapes
 
-    betas = project_shapes(model, meshes)
+    betas = project_shapes(model, meshes, method=method)
     syn = np.array([model.tpose(b) for b in betas], dtype=np.float64)
     if align:
         syn = syn + (meshes - syn).mean(axis=1, keepdims=True)
@@ -107,6 +108,8 @@ def bench(path=None):
     sm, _ = scape_data.heldout_shapes(n=20)
     err, _ = heldout_shape_error(model, sm)
     rows.append(dict(name="scape held-out bodies on PCA (mean)", value=round(err * 1e3, 2), unit="mm", target="<= 5"))
+    err, _ = heldout_shape_error(model, sm, method="deformations")
+    rows.append(dict(name="scape held-out bodies, paper's D projection", value=round(err * 1e3, 2), unit="mm", target=""))
     if model.lowres is not None:
         lo = model.lowres
         rows.append(dict(name="scape low-res held-out poses (mean, at its vertices)",

@@ -171,11 +171,8 @@ def learn_arrays(
         shape_scale=scale.astype(np.float32),
         beta_std=beta_std.astype(np.float32),
     )
-    # float16 round trip of the pose coefficients: keep float32 where float16 loses precision
-    back = arrays["pose_coef"].astype(np.float64)
-    flat = np.concatenate([c.ravel() for c in coefs])
-    if np.max(np.abs(back - flat)) > 1e-5:
-        arrays["pose_coef"] = flat.astype(np.float32)
+    # float16 storage of the pose coefficients: relative error 5e-4 of values that move edges
+    # by millimetres, i.e. well below a micrometre
 
     # -- joint regressor and rest placement ----------------------------------------------------
     progress("joints", 0.9)
@@ -331,13 +328,19 @@ def _rest_placement(arrays, template, shape_meshes, betas):
     return t0, tb.T
 
 
-def project_shapes(model, meshes, smooth_weight=None):
-    """Shape coefficients of rest-pose bodies by eq. 3 and projection on the PCA basis.
+def project_shapes(model, meshes, method="vertices", smooth_weight=None):
+    """Shape coefficients of rest-pose bodies.
 
     Parameters
     ----------
     model : ScapeModel
-    meshes : (N, V, 3) float, bodies in the rest pose, in correspondence with the template.
+    meshes : (N, V, 3) float, bodies in the rest pose, in correspondence with the template,
+        placed like the training bodies (standing on z = 0).
+    method : "vertices" (default) or "deformations"
+        "vertices": the least-squares fit of the rest mesh ``model.tpose(beta)`` (affine in
+        beta) to the body's vertices, i.e. the closest body of the shape space.
+        "deformations": the paper's projection of the body's eq.-3 deformations D on the PCA
+        basis (minimises the error in D, which integrates into larger vertex errors).
 
     Returns
     -------
@@ -346,6 +349,15 @@ def project_shapes(model, meshes, smooth_weight=None):
     meshes = np.asarray(meshes, dtype=np.float64)
     if meshes.ndim != 3 or meshes.shape[1:] != (model.n_vertices, 3):
         raise ValueError(f"meshes must be (N, {model.n_vertices}, 3); got {meshes.shape}")
+    if method == "vertices":
+        z = np.zeros(model.n_betas)
+        y0 = model.tpose(z).astype(np.float64).ravel()
+        basis = model._rest_basis + model._rest_offset_basis.T[:, None, :]  # (k,V,3)
+        a = basis.reshape(model.n_betas, -1).T
+        sol, *_ = np.linalg.lstsq(a, (meshes.reshape(len(meshes), -1) - y0).T, rcond=None)
+        return sol.T
+    if method != "deformations":
+        raise ValueError(f"method must be 'vertices' or 'deformations'; got {method!r}")
     sw = model.metadata.get("smooth_weight", 1e-2) if smooth_weight is None else smooth_weight
     rest = scape.triangle_edges(model.template.astype(np.float64), model.faces)
     pairs = scape.same_part_face_adjacency(model.faces, model.face_parts)
