@@ -129,3 +129,13 @@ def test_lowres_model(data):
     up = lo.upsample(low)
     assert up.shape == full.shape
     assert np.linalg.norm(up - full, axis=1).mean() < 5e-3
+
+
+def test_sheet_renders(model, tmp_path):
+    from scapecap.body import sheet
+    from scapecap.io.files import read_image
+
+    p = sheet.write_sheet(model, tmp_path / "sheet.png")
+    img = read_image(p)
+    assert img.ndim == 3 and img.shape[0] >= 3 * 200
+    assert (img < 250).any(axis=2).mean() > 0.02  # something was drawn
