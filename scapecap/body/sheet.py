@@ -53,8 +53,9 @@ def render_orthographic(vertices, faces, face_colors=None, size_wh=(200, 320), v
     if bounds is None:
         lo = np.array([u.min(), up.min()])
         hi = np.array([u.max(), up.max()])
-    else:
+    else:  # shared scale and vertical range; horizontally centred on this mesh
         lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
+        u = u - (u.min() + u.max()) / 2
     s = 0.92 * min(w / max(hi[0] - lo[0], 1e-9), h / max(hi[1] - lo[1], 1e-9))
     c = (lo + hi) / 2
     px = np.column_stack([(u - c[0]) * s + w / 2, h / 2 - (up - c[1]) * s])
@@ -72,6 +73,15 @@ def render_orthographic(vertices, faces, face_colors=None, size_wh=(200, 320), v
     for i in order:
         cv2.fillConvexPoly(img, pts[i], col[i].tolist(), lineType=cv2.LINE_AA, shift=2)
     return img
+
+
+def _bounds(meshes):
+    """Common front-view bounds ((umin, zmin), (umax, zmax)) of several meshes, centred per mesh
+    horizontally so each panel shows its own body at the shared scale."""
+    w = max(float(np.ptp(m[:, 0])) for m in meshes)
+    zlo = min(float(m[:, 2].min()) for m in meshes)
+    zhi = max(float(m[:, 2].max()) for m in meshes)
+    return None if w == 0 else ((-w / 2, zlo), (w / 2, zhi))
 
 
 def _label(img, text):
@@ -103,21 +113,24 @@ def model_sheet(model, poses=None, n_components=3, panel_wh=(160, 260)):
         row.append(_label(render_orthographic(lo.tpose(np.zeros(lo.n_betas)), lo.faces, lc, panel_wh),
                           f"low-res {lo.n_faces} tri"))
     rows.append(row)
-    row = []
+    shapes, names = [], []
     for k in range(min(n_components, model.n_betas)):
         for sgn in (-3, 3):
             b = z.copy()
             b[k] = sgn * model.beta_std[k]
-            row.append(_label(render_orthographic(model.tpose(b), model.faces, None, panel_wh),
-                              f"beta{k} {sgn:+d} sd"))
-    rows.append(row)
+            shapes.append(model.tpose(b))
+            names.append(f"beta{k} {sgn:+d} sd")
+    bounds = _bounds(shapes)  # one scale for the row: sizes stay comparable
+    rows.append([_label(render_orthographic(m, model.faces, None, panel_wh, bounds=bounds), n)
+                 for m, n in zip(shapes, names)])
     if poses is None:
         rng = np.random.default_rng(0)
         lo_, hi_ = model.pose_limits[:, 0], model.pose_limits[:, 1]
         poses = rng.uniform(0.5 * lo_, 0.5 * hi_, (4, model.n_dof))
         poses[:, :3] = 0.0
     meshes = model.meshes(np.zeros((len(poses), model.n_betas)), np.asarray(poses), np.zeros((len(poses), 3)))
-    rows.append([_label(render_orthographic(m, model.faces, None, panel_wh), f"pose {i}")
+    bounds = _bounds(meshes)
+    rows.append([_label(render_orthographic(m, model.faces, None, panel_wh, bounds=bounds), f"pose {i}")
                  for i, m in enumerate(meshes)])
     width = max(len(r) for r in rows) * panel_wh[0]
     out = []
@@ -134,3 +147,13 @@ def write_sheet(model, path, poses=None):
 
     img = model_sheet(model, poses=poses)
     return write_image(Path(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m scapecap.body.sheet OUT.png [MODEL]`
+    import sys
+
+    from scapecap.body.model import ScapeModel
+
+    out = sys.argv[1] if len(sys.argv) > 1 else "demo/scape_sheet.png"
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    write_sheet(ScapeModel.load(sys.argv[2] if len(sys.argv) > 2 else None), out)
