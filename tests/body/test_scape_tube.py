@@ -132,7 +132,7 @@ def test_lowres_model(data):
 
 
 def test_sheet_renders(model, tmp_path):
-    from scapecap.body import sheet
+    from scapecap.body import scape_sheet as sheet
     from scapecap.io.files import read_image
 
     p = sheet.write_sheet(model, tmp_path / "sheet.png")
