@@ -105,8 +105,8 @@ def _user_training_set(folder, template_path):
               help="Number of shape components (overrides --variance).")
 @click.option("--variance", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.95,
               show_default=True, help="Fraction of shape-deformation variance to keep.")
-@click.option("--poses", "n_poses", type=click.IntRange(1), default=80, show_default=True,
-              help="Random poses in the generated pose set (plus 15 structured ones).")
+@click.option("--poses", "n_poses", type=click.IntRange(0), default=24, show_default=True,
+              help="Random poses added to the 59 scripted ones (walk, run, ...) of the pose set.")
 @click.option("--bodies", "n_bodies", type=click.IntRange(2), default=300, show_default=True,
               help="Bodies in the generated shape set.")
 @click.option("--lowres-faces", type=click.IntRange(0), default=3000, show_default=True,

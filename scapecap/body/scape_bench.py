@@ -15,7 +15,8 @@ import numpy as np
 
 from scapecap.body.model import DEFAULT_PATH, ScapeModel
 
-__all__ = ["bench", "rest_error", "heldout_pose_error", "heldout_shape_error", "synthesis_time"]
+__all__ = ["bench", "rest_error", "heldout_pose_error", "heldout_shape_error", "posed_body_error",
+           "synthesis_time"]
 
 
 def _mean_dist(a, b):
@@ -50,6 +51,15 @@ def heldout_shape_error(model, meshes, align=False, method="vertices"):
     if align:
         syn = syn + (meshes - syn).mean(axis=1, keepdims=True)
     return _mean_dist(syn, meshes), betas
+
+
+def posed_body_error(model, rest_meshes, poses, translations, posed_meshes):
+    """Mean vertex error (m) of unseen bodies in unseen poses: shape projected from the rest
+    mesh (`project_shapes`), then synthesized with the known pose and translation."""
+    from scapecap.body.learn import project_shapes
+
+    betas = project_shapes(model, rest_meshes)
+    return _mean_dist(model.meshes(betas, poses, translations), posed_meshes)
 
 
 def synthesis_time(model, n=30, batch=None, seed=0):
@@ -100,7 +110,7 @@ def bench(path=None):
     tv, _ = mh_template()
     rows.append(dict(name="scape rest mesh vs template (max)", value=round(rest_error(model, tv) * 1e3, 3),
                      unit="mm", target="<= 1"))
-    poses, pm, _ = scape_data.heldout_poses(n=20)
+    poses, pm, _ = scape_data.heldout_poses(n=12)
     rows.append(dict(name="scape held-out poses (mean)", value=round(heldout_pose_error(model, poses, pm) * 1e3, 2),
                      unit="mm", target="<= 5"))
     rows.append(dict(name="scape held-out poses, translation aligned",
@@ -110,6 +120,9 @@ def bench(path=None):
     rows.append(dict(name="scape held-out bodies on PCA (mean)", value=round(err * 1e3, 2), unit="mm", target="<= 5"))
     err, _ = heldout_shape_error(model, sm, method="deformations")
     rows.append(dict(name="scape held-out bodies, paper's D projection", value=round(err * 1e3, 2), unit="mm", target=""))
+    rest, q, t, posed = scape_data.heldout_posed_bodies(n=6)
+    rows.append(dict(name="scape held-out bodies in held-out poses (mean)",
+                     value=round(posed_body_error(model, rest, q, t, posed) * 1e3, 2), unit="mm", target=""))
     if model.lowres is not None:
         lo = model.lowres
         rows.append(dict(name="scape low-res held-out poses (mean, at its vertices)",

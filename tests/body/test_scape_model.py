@@ -55,7 +55,7 @@ def test_rest_mesh_and_joints_match_template(model):
 
 def test_heldout_poses(model):
     _assets()
-    from scapecap.body import bench, scape_data
+    from scapecap.body import scape_bench as bench, scape_data
 
     poses, meshes, _ = scape_data.heldout_poses(n=4)
     assert bench.heldout_pose_error(model, poses, meshes) < 5e-3
@@ -63,7 +63,7 @@ def test_heldout_poses(model):
 
 def test_heldout_bodies(model):
     _assets()
-    from scapecap.body import bench, scape_data
+    from scapecap.body import scape_bench as bench, scape_data
 
     meshes, _ = scape_data.heldout_shapes(n=4)
     err, betas = bench.heldout_shape_error(model, meshes)
