@@ -50,6 +50,7 @@ def learn_arrays(
     n_components=None,
     smooth_weight=1e-2,
     ridge=1e-3,
+    active_tol=2e-6,
     source="",
     progress=None,
 ):
@@ -79,6 +80,8 @@ def learn_arrays(
     n_components : int or None
     smooth_weight : float, SCAPE smoothness weight (relative to squared edge length).
     ridge : float, ridge weight of the pose regression.
+    active_tol : float, meters: triangles whose pose-set edges never deviate more than this
+        from the template's get no pose regression (Q = I; rigid parts of hands, feet, head).
     source : str, recorded in the metadata.
     progress : callable(stage, fraction) or None
 
@@ -119,6 +122,15 @@ def learn_arrays(
         q_edges[s : s + 16] = np.einsum("ktij,tje->ktie", q, rest)  # Q dx
         progress("pose deformations", 0.1 + 0.3 * min(1.0, (s + 16) / len(target)))
 
+    # triangles that the pose set never deforms (beyond active_tol) keep Q = I: no regression
+    # for them. Within each part the deforming ones come first (contiguous blocks).
+    active = np.abs(q_edges - rest).max(axis=(0, 2, 3)) > active_tol
+    faces_q = faces  # the face order of qsolver
+    order = np.lexsort((~active, fparts))
+    faces, fparts, rest, active = faces[order], fparts[order], rest[order], active[order]
+    q_edges = q_edges[:, order]
+    n_active = np.array([int(np.sum(active & (fparts == p))) for p in range(n_parts)])
+
     root = int(np.nonzero(parents < 0)[0][0])
     place_idx = np.nonzero(vertex_parts == root)[0]
 
@@ -128,8 +140,9 @@ def learn_arrays(
         neighbors = scape.part_neighbors(parents)
     neighbors = [sorted(set(int(q) for q in nb) - {p}) for p, nb in enumerate(neighbors)]
     feats = scape.pose_features(pose_rotations, neighbors)
-    coefs = scape.fit_pose_regression(feats, q_edges, rest, fparts, ridge=ridge)
-    fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 0, 2), _slices(fparts, n_parts))
+    coefs = scape.fit_pose_regression(feats, q_edges, rest, np.where(active, fparts, -1), ridge=ridge)
+    pslices = [(s, s + int(na)) for (s, _), na in zip(_slices(fparts, n_parts), n_active)]
+    fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 0, 2), pslices)
     pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 1, 3)) ** 2)))
     del fit, q_edges, target, dy
 
@@ -137,10 +150,10 @@ def learn_arrays(
     # template's again and eq. 2's factorization serves eq. 3 too) ---------------------------
     progress("shape deformations", 0.5)
     dsolver = qsolver
-    dys = scape.triangle_edges(shape_meshes, faces)
+    dys = scape.triangle_edges(shape_meshes, faces_q)
     dmats = np.empty((len(shape_meshes), n_faces, 3, 3))
     for s in range(0, len(dys), 16):
-        dmats[s : s + 16] = dsolver.solve(dys[s : s + 16])
+        dmats[s : s + 16] = dsolver.solve(dys[s : s + 16])[:, order]
         progress("shape deformations", 0.5 + 0.3 * min(1.0, (s + 16) / len(dys)))
     del dsolver, dys
 
@@ -152,7 +165,8 @@ def learn_arrays(
     basis_cm = basis.reshape(k, n_faces, 3, 3).transpose(0, 2, 3, 1).reshape(k, -1)  # (k,(i,j,t))
     scale = np.abs(basis_cm).max(axis=1)
     scale[scale == 0] = 1.0
-    beta_std = np.sqrt(np.mean(betas**2, axis=0))
+    beta_mean = betas.mean(axis=0)
+    beta_std = betas.std(axis=0)
 
     arrays = dict(
         format_version=np.array(1),
@@ -167,9 +181,11 @@ def learn_arrays(
         part_names=np.array(list(part_names)),
         pose_coef=np.concatenate([c.ravel() for c in coefs]).astype(np.float16),
         pose_coef_sizes=np.array([c.shape for c in coefs], dtype=np.int64),
+        pose_active=n_active.astype(np.int32),
         shape_basis=(basis_cm / scale[:, None]).astype(np.float16),
         shape_scale=scale.astype(np.float32),
         beta_std=beta_std.astype(np.float32),
+        beta_mean=beta_mean.astype(np.float32),
     )
     # float16 storage of the pose coefficients: relative error 5e-4 of values that move edges
     # by millimetres, i.e. well below a micrometre
@@ -215,6 +231,8 @@ def learn_arrays(
         pose_rotations=rotations_from,
         pose_features="entries of R_p^T R_q - I for the joints adjacent to each part",
         pose_regression_rms_m=pose_fit_rms,
+        pose_active_triangles=int(n_active.sum()),
+        shape_pca="PCA of D - I about the template (second moment); prior N(beta_mean, beta_std^2)",
         smooth_weight=smooth_weight,
         ridge=ridge,
     )

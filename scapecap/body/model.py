@@ -139,8 +139,11 @@ class ScapeModel:
     template : (V, 3) float32, meters, the template mesh in its rest pose.
     part_labels : (V,) int, body part of each vertex; ``face_parts`` (F,) per triangle.
     part_names, joint_names : list of str
-    n_betas : int; beta_std : (n_betas,) float, RMS of the training bodies' coefficients
-        (prior std; beta = 0 is the template body).
+    n_betas : int
+    beta_mean, beta_std : (n_betas,) float, mean and standard deviation of the training
+        bodies' coefficients: the shape prior is N(beta_mean, diag(beta_std^2)). beta = 0 is
+        the template body (MakeHuman's default body), a plausible average adult; the PCA is
+        of the deformations about it, so beta_mean is not zero.
     n_dof : int; pose_limits : (n_dof, 2) float radians, [lower, upper].
     lowres : ScapeModel or None, the decimated model; ``lowres.to_full`` maps its meshes to
         full resolution.
@@ -176,6 +179,10 @@ class ScapeModel:
         counts = np.bincount(self.face_parts, minlength=self.n_parts)
         starts = np.concatenate([[0], np.cumsum(counts)])
         self._slices = [(int(starts[i]), int(starts[i + 1])) for i in range(self.n_parts)]
+        if "pose_active" in a:  # regression blocks: the deforming triangles at each part's start
+            self._pslices = [(s, s + int(n)) for (s, _), n in zip(self._slices, a["pose_active"])]
+        else:
+            self._pslices = self._slices
         self._rest_cm = np.ascontiguousarray(
             scape.triangle_edges(self.template.astype(np.float64), self.faces).transpose(1, 0, 2)
         ).astype(np.float32)  # (3, F, 2)
@@ -184,6 +191,8 @@ class ScapeModel:
         self._basis = np.asarray(a["shape_basis"], dtype=np.float32) * scale[:, None]  # (k, 9F)
         self.n_betas = len(scale)
         self.beta_std = np.asarray(a["beta_std"], dtype=np.float64)
+        self.beta_mean = (np.asarray(a["beta_mean"], dtype=np.float64) if "beta_mean" in a
+                          else np.zeros(self.n_betas))
         # joints and placement
         self.joint_regressor = sp.csr_matrix(
             (a["jreg_vals"].astype(np.float64), (a["jreg_rows"], a["jreg_cols"])),
@@ -319,7 +328,7 @@ class ScapeModel:
         n = len(betas)
         if feats is None:
             feats = scape.pose_features(rotations, self.neighbors)
-        eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._slices)  # Q dx
+        eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._pslices)  # Q dx
         if np.any(betas):
             d = (betas.astype(np.float32) @ self._basis).reshape(n, 3, 3, self.n_faces, 1)
             de = np.empty_like(eq)

@@ -266,7 +266,7 @@ def fit_pose_regression(features, deformed_edges, rest_edges, face_parts, ridge=
     features : list of P arrays (K, n_p), from `pose_features` of the training poses.
     deformed_edges : (K, F, 3, 2) float, ``Q_t dx_t`` from eq. 2 for each training mesh.
     rest_edges : (F, 3, 2) float, template edges ``dx``.
-    face_parts : (F,) int
+    face_parts : (F,) int, part of each triangle; -1 leaves a triangle out (no regression).
     ridge : float, Tikhonov weight relative to the mean squared feature.
 
     Returns

@@ -90,7 +90,8 @@ def _label(img, text):
 
 
 def model_sheet(model, poses=None, n_components=3, panel_wh=(160, 260)):
-    """The sheet image: segmentation (front, side, back), components at -/+3 sigma, poses.
+    """The sheet image: segmentation (front, side, back), components at -/+3 sigma about the
+    training mean, poses.
 
     Parameters
     ----------
@@ -116,8 +117,8 @@ def model_sheet(model, poses=None, n_components=3, panel_wh=(160, 260)):
     shapes, names = [], []
     for k in range(min(n_components, model.n_betas)):
         for sgn in (-3, 3):
-            b = z.copy()
-            b[k] = sgn * model.beta_std[k]
+            b = model.beta_mean.copy()
+            b[k] += sgn * model.beta_std[k]
             shapes.append(model.tpose(b))
             names.append(f"beta{k} {sgn:+d} sd")
     bounds = _bounds(shapes)  # one scale for the row: sizes stay comparable
