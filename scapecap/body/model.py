@@ -220,6 +220,7 @@ class ScapeModel:
         self._placeb = self._rest_basis[:, self._place_idx].mean(1)  # (k, 3)
         self._place_coef = (np.asarray(a["place_coef"], dtype=np.float64) if "place_coef" in a
                             else None)  # (n_features_root, 3)
+        self._prepare_fast_rhs()
         self._rest_jreg0 = self.joint_regressor @ self._rest0
         self._rest_jregb = np.stack([self.joint_regressor @ yk for yk in self._rest_basis])
         self.n_dof = int(self.kinematics.n_dof)
@@ -323,8 +324,92 @@ class ScapeModel:
             out[s : s + chunk] = y + shift[:, None, :].astype(np.float32)
         return out
 
+    def _prepare_fast_rhs(self):
+        """Precompute the fused right-hand side of eq. 4 (see `_fast_rhs`)."""
+        f32 = np.float32
+        k = self.n_betas
+        basis = self._basis.reshape(k, 3, 3, self.n_faces)
+        # shape edges D dx, affine in beta: S0 = dx, Sk = U_k dx        (k+1, 3, F, 2)
+        s_edges = np.concatenate(
+            [self._rest_cm[None], np.einsum("kijt,jte->kite", basis, self._rest_cm)]
+        ).astype(np.float64)
+        gt = self.solver.gt.astype(np.float64).tocsc()
+        blocks, verts, self._shape_slices = [], [], []
+        v0 = 0
+        for p, (s, t) in enumerate(self._slices):
+            g = gt[:, 2 * s : 2 * t].tocsr()
+            vp = np.unique(self.faces[s:t])
+            x = s_edges[:, :, s:t, :].reshape(k + 1, 3, -1)  # (k+1, 3, 2n) [coef, coord, edge]
+            blocks.append(np.stack([g[vp] @ x[c].T for c in range(k + 1)], axis=-1))  # (Vp,3,k+1)
+            verts.append(vp)
+            self._shape_slices.append((v0, v0 + len(vp)))
+            v0 += len(vp)
+        # all parts' per-vertex shape terms (sum Vp * 3, k+1) and the scatter onto vertices
+        self._shape_rhs = np.ascontiguousarray(np.concatenate(blocks).reshape(-1, k + 1)).astype(f32)
+        vv = np.concatenate(verts)
+        self._scatter = sp.csr_matrix((np.ones(len(vv), f32), (vv, np.arange(len(vv)))),
+                                      shape=(self.n_vertices, len(vv)))
+        # pose offsets on the active triangles: gathered basis, edge operator
+        act = np.concatenate([np.arange(s, t) for s, t in self._pslices]) if self._pslices else np.zeros(0, int)
+        self._active = act
+        self._active_slices = []
+        a0 = 0
+        for s, t in self._pslices:
+            self._active_slices.append((a0, a0 + (t - s)))
+            a0 += t - s
+        self._basis_active = np.ascontiguousarray(
+            basis[:, :, :, act].reshape(k, -1)).astype(f32)  # (k, 9 Fa)
+        cols = np.stack([2 * act, 2 * act + 1], axis=1).ravel()
+        self._gt_active = self.solver.gt[:, cols].tocsr()  # (V, 2 Fa)
+
+    def _fast_rhs(self, betas, rotations, feats):
+        """``G^T e`` of eq. 4 ``(B, V, 3)``, fused.
+
+        With ``Q dx = dx + o`` (o the pose regression, zero off the active triangles), each
+        part's contribution splits into the shape term ``G_p^T (R_p D dx)``, which is affine in
+        beta and precomputed per part as ``(G_p^T [dx, U_1 dx, ...])``, rotated by ``R_p`` on the
+        part's vertices only, and the pose term ``G_a^T (R_p D o)`` on the active triangles.
+        """
+        n = len(betas)
+        f32 = np.float32
+        rot_t = rotations.astype(f32).transpose(0, 1, 3, 2)  # R_p^T, for row vectors
+        b1 = np.concatenate([np.ones((n, 1)), betas], axis=1).astype(f32).T  # (k+1, B)
+        y = (self._shape_rhs @ b1).reshape(-1, 3, n).transpose(2, 0, 1)  # (B, sum Vp, 3) rows
+        yr = np.empty_like(y)
+        for p, (v0, v1) in enumerate(self._shape_slices):
+            np.matmul(y[:, v0:v1], rot_t[:, p], out=yr[:, v0:v1])  # row vectors: x^T R_p^T
+        rhs = (self._scatter @ yr.transpose(1, 0, 2).reshape(-1, 3 * n)).reshape(self.n_vertices, n, 3)
+        rhs = np.ascontiguousarray(rhs.transpose(1, 0, 2))
+        na = len(self._active)
+        if na == 0:
+            return rhs
+        off = np.empty((n, 3, na, 2), f32)
+        for (a0, a1), f, c in zip(self._active_slices, feats, self._coefs):
+            if a1 > a0:
+                off[:, :, a0:a1, :] = (f.astype(f32) @ c).reshape(n, 3, a1 - a0, 2)
+        if np.any(betas):
+            d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, na, 1)
+            do = np.empty_like(off)
+            for i in range(3):  # (D o)_i = o_i + d_ij o_j
+                do[:, i] = off[:, i] + d[:, i, 0] * off[:, 0] + d[:, i, 1] * off[:, 1] + d[:, i, 2] * off[:, 2]
+            off = do
+        e = np.empty_like(off)
+        o2, e2 = off.reshape(n, 3, -1), e.reshape(n, 3, -1)
+        rot = rotations.astype(f32)
+        for p, (a0, a1) in enumerate(self._active_slices):
+            if a1 > a0:
+                np.matmul(rot[:, p], o2[:, :, 2 * a0 : 2 * a1], out=e2[:, :, 2 * a0 : 2 * a1])
+        rhs += (self._gt_active @ e2.reshape(n * 3, -1).T).reshape(self.n_vertices, n, 3).transpose(1, 0, 2)
+        return rhs
+
     def _mesh_from_rotations(self, betas, rotations, feats=None):
         """Anchored eq.-4 solution ``(B, V, 3)`` for shapes ``(B, k)`` and part rotations."""
+        if feats is None:
+            feats = scape.pose_features(rotations, self.neighbors)
+        return self.solver.solve_normal(self._fast_rhs(betas, rotations, feats))
+
+    def _mesh_from_rotations_reference(self, betas, rotations, feats=None):
+        """Unfused version of `_mesh_from_rotations` (edges of eq. 1, then ``G^T``); for tests."""
         n = len(betas)
         if feats is None:
             feats = scape.pose_features(rotations, self.neighbors)

@@ -410,7 +410,22 @@ class MeshSolver:
         b = len(edges_cm)
         e = np.asarray(edges_cm, dtype=self.dtype).reshape(b * 3, 2 * self.n_faces)
         rhs = self.gt @ e.T  # (V, 3B) = G^T e
-        x = self._lu.solve(np.asfortranarray(rhs[1:]))
+        return self.solve_normal(rhs.reshape(self.n_vertices, b, 3).transpose(1, 0, 2))
+
+    def solve_normal(self, rhs):
+        """Vertices from a right-hand side ``G^T e`` already built.
+
+        Parameters
+        ----------
+        rhs : (B, V, 3) float
+
+        Returns
+        -------
+        vertices : (B, V, 3), vertex 0 at the origin.
+        """
+        b = len(rhs)
+        r = np.asarray(rhs, dtype=self.dtype).transpose(1, 0, 2).reshape(self.n_vertices, 3 * b)
+        x = self._lu.solve(np.asfortranarray(r[1:]))
         out = np.zeros((self.n_vertices, b * 3), dtype=self.dtype)
         out[1:] = x
         return out.reshape(self.n_vertices, b, 3).transpose(1, 0, 2)

@@ -139,3 +139,14 @@ def test_sheet_renders(model, tmp_path):
     img = read_image(p)
     assert img.ndim == 3 and img.shape[0] >= 3 * 200
     assert (img < 250).any(axis=2).mean() > 0.02  # something was drawn
+
+
+def test_fused_rhs_matches_reference(model):
+    rng = np.random.default_rng(6)
+    b = rng.normal(size=(4, model.n_betas)) * model.beta_std
+    q = rng.uniform(-0.8, 0.8, (4, model.n_dof))
+    jr = model.rest_joints(b)
+    rot, _ = model.kinematics.forward_kinematics(q, jr[:, : model.n_parts])
+    fast = model._mesh_from_rotations(b, rot)
+    ref = model._mesh_from_rotations_reference(b, rot)
+    np.testing.assert_allclose(fast, ref, atol=2e-5)
