@@ -432,7 +432,7 @@ class MeshSolver:
 
 
 # --------------------------------------------------------------------------- joints
-def fit_joint_regressor(template, meshes, joints, n_neighbors=48, ridge=1e-3, reference=None):
+def fit_joint_regressor(template, meshes, joints, n_neighbors=300, ridge=1e-7, reference=None):
     """Sparse affine joint regressor: each joint as a weighted sum of nearby vertices.
 
     For joint j the candidates are the ``n_neighbors`` template vertices nearest to it; the
