@@ -106,6 +106,7 @@ class MakeHumanKinematics:
         self.parents = np.asarray(skeleton.PART_PARENTS)
         self.part_names = list(skeleton.PART_NAMES)
         self.joint_names = list(skeleton.JOINT_NAMES)
+        self.named_joint_parts = np.asarray(skeleton.NAMED_JOINT_PART)
         self.n_dof = int(skeleton.N_POSE)
         self.dof_names = list(skeleton.POSE_NAMES)
         lim = skeleton.pose_limits()
@@ -454,6 +455,23 @@ class ScapeModel:
         """Joint centres ``(J, 3)`` (names in ``joint_names``), regressed from the mesh."""
         v = self.mesh(beta, pose, translation)
         return np.asarray(self.joint_regressor[self._named_rows] @ v.astype(np.float64))
+
+    def skeleton_joints(self, beta, pose, translation):
+        """Named joint centres ``(J, 3)`` by forward kinematics of the shape's rest joints (no
+        mesh synthesis: fast; the pose deformation of the mesh is ignored).
+
+        Each named joint moves rigidly with its part (``kinematics.named_joint_parts`` when the
+        skeleton has named joints, else the part pivots are returned).
+        """
+        b, q, t = self._check(beta, pose, translation, batch=False)
+        jr = self.rest_joints(b[None])[0]
+        rot, piv = self.kinematics.forward_kinematics(q, jr[: self.n_parts])
+        if self.joint_regressor.shape[0] == self.n_parts:
+            return piv + t
+        parts = np.asarray(getattr(self.kinematics, "named_joint_parts"))
+        named = jr[self.n_parts :]
+        # x' = G_k (x - c_k) + c'_k for the part k of each named joint
+        return np.einsum("jab,jb->ja", rot[parts], named - jr[parts]) + piv[parts] + t
 
     def joints_batch(self, betas, poses, translations):
         """Joint centres ``(B, J, 3)`` of a batch of hypotheses, regressed from the meshes."""

@@ -120,6 +120,10 @@ def bench(path=None):
     rows.append(dict(name="scape held-out bodies on PCA (mean)", value=round(err * 1e3, 2), unit="mm", target="<= 5"))
     err, _ = heldout_shape_error(model, sm, method="deformations")
     rows.append(dict(name="scape held-out bodies, paper's D projection", value=round(err * 1e3, 2), unit="mm", target=""))
+    _, hj = scape_data.heldout_shapes(n=20)
+    jt = np.einsum("jv,nvc->njc", model.joint_regressor.toarray(), sm)
+    rows.append(dict(name="scape joint regressor on held-out bodies (mean)",
+                     value=round(float(np.linalg.norm(jt - hj, axis=2).mean()) * 1e3, 2), unit="mm", target=""))
     rest, q, t, posed = scape_data.heldout_posed_bodies(n=6)
     rows.append(dict(name="scape held-out bodies in held-out poses (mean)",
                      value=round(posed_body_error(model, rest, q, t, posed) * 1e3, 2), unit="mm", target=""))

@@ -68,3 +68,28 @@ def test_cli_learns_small_model_from_assets(tmp_path):
     assert r.exit_code == 0, r.output
     m = ScapeModel.load(out)
     assert m.n_faces == 26756 and m.lowres is not None
+
+
+@pytest.mark.slow
+def test_cli_learns_from_registered_makehuman_meshes(tmp_path):
+    from scapecap.body import assets, bodies, trainset
+    from scapecap.body.model import ScapeModel
+
+    if not assets.assets_available():
+        pytest.skip("MakeHuman assets not available")
+    tv, tf = bodies.template()
+    (tmp_path / "pose").mkdir()
+    (tmp_path / "shape").mkdir()
+    _write(tmp_path / "template.obj", tv, tf)
+    ps = trainset.pose_set(n_random=0)
+    for i in range(0, len(ps), 8):
+        _write(tmp_path / "pose" / f"{i:03d}.ply", ps.vertices[i], tf)
+    for i, v in enumerate(trainset.shape_set(n=4).vertices):
+        _write(tmp_path / "shape" / f"{i:03d}.obj", v, tf)
+    out = tmp_path / "m.npz"
+    r = CliRunner().invoke(cli.command, ["--meshes", str(tmp_path), "--template", str(tmp_path / "template.obj"),
+                                         "--lowres-faces", "0", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    m = ScapeModel.load(out)
+    assert m.metadata["pose_rotations"] == "procrustes"
+    np.testing.assert_allclose(m.tpose(np.zeros(m.n_betas)), tv, atol=1e-3)

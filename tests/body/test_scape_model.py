@@ -94,3 +94,14 @@ def test_bad_input(model):
         model.mesh(np.zeros(model.n_betas), np.zeros(37), np.zeros(3))
     with pytest.raises(ValueError, match="NaN"):
         model.tpose(np.full(model.n_betas, np.nan))
+
+
+def test_skeleton_joints_close_to_mesh_joints(model):
+    rng = np.random.default_rng(1)
+    b = model.beta_mean + rng.normal(size=model.n_betas) * model.beta_std * 0.5
+    q = rng.uniform(model.pose_limits[:, 0], model.pose_limits[:, 1]) * 0.3
+    t = np.array([0.1, 0.2, 0.0])
+    js = model.skeleton_joints(b, q, t)
+    jm = model.joints(b, q, t)
+    assert js.shape == (15, 3)
+    assert np.linalg.norm(js - jm, axis=1).mean() < 0.02

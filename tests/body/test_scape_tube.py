@@ -150,3 +150,20 @@ def test_fused_rhs_matches_reference(model):
     fast = model._mesh_from_rotations(b, rot)
     ref = model._mesh_from_rotations_reference(b, rot)
     np.testing.assert_allclose(fast, ref, atol=2e-5)
+
+
+def test_learning_is_deterministic(data):
+    args = (data["template"], data["faces"], data["vertex_parts"], data["parents"], ["a", "b", "c"],
+            data["pose_meshes"][:10], data["shape_meshes"][:8], data["shape_joints"][:8])
+    a1 = learn.learn_arrays(*args, pose_rotations=data["pose_rotations"][:10])
+    a2 = learn.learn_arrays(*args, pose_rotations=data["pose_rotations"][:10])
+    assert a1.keys() == a2.keys()
+    for k in a1:
+        np.testing.assert_array_equal(a1[k], a2[k], err_msg=k)
+
+
+def test_skeleton_joints_tube(model, data):
+    z = np.zeros(model.n_betas)
+    q = np.random.default_rng(7).uniform(-0.5, 0.5, model.n_dof)
+    _, jt, _ = tube.tube_pose(data["template"], data["joints"], q, data["parents"])
+    np.testing.assert_allclose(model.skeleton_joints(z, q, np.zeros(3)), jt, atol=2e-3)
