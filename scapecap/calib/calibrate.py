@@ -358,7 +358,8 @@ def bundle_adjust(board: Board, cams: list[str], intr: dict, T_cw: dict, T_wb: d
 
     before = per_camera_rms(x0)
     res = least_squares(_residuals, x0, jac_sparsity=_sparsity(pb, fix_k3), args=(pb, F, fix_k3), method="trf",
-                        x_scale="jac", loss=loss, f_scale=f_scale, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=200)
+                        x_scale="jac", loss=loss, f_scale=f_scale, ftol=1e-9, xtol=1e-10, gtol=1e-10, max_nfev=100,
+                        tr_options={"atol": 1e-14, "btol": 1e-14})  # tight LSMR: else it stalls
     after = per_camera_rms(res.x)
     cp, bp = _unpack(res.x, pb)
     intr_out, T_cw_out, T_wb_out = {}, {}, {floor_image: F}
@@ -449,6 +450,19 @@ def calibrate_rig(board: Board, detections: dict, sizes: dict, cams: list[str] |
         counts[c] = {i: len(d.ids) for i, d in cleaned[c].items()}
         reports.append(rep)
     detections = cleaned
+    for c in cams:  # single-image poses seen from behind: a flipped planar pose or a mirrored image
+        behind = sorted([i for i, T in poses[c].items() if float(T[:3, 2] @ T[:3, 3]) <= 0], key=natural_key)
+        if len(behind) * 2 > len(poses[c]):
+            raise InputError(f"camera '{c}': board seen from behind in {len(behind)} of {len(poses[c])} images "
+                             f"({', '.join(behind[:6])}): mirrored images?")
+        if behind:
+            warnings.append(f"camera '{c}': ignoring images whose board pose is ambiguous: {', '.join(behind)}")
+            for i in behind:
+                poses[c].pop(i)
+                detections[c].pop(i)
+    if not any(floor_image in poses[c] for c in cams):
+        raise InputError(f"floor image '{floor_image}': its board view is unusable in every camera (mislocated corners "
+                         "or an ambiguous pose); retake it or name another with --floor-image")
     T_cw, T_wb = chain_extrinsics(cams, poses, floor_image, counts)
     lost = [c for c in cams if c not in T_cw]
     if lost:
