@@ -476,7 +476,16 @@ class ScapeModel:
     def joints_batch(self, betas, poses, translations):
         """Joint centres ``(B, J, 3)`` of a batch of hypotheses, regressed from the meshes."""
         v = self.meshes(betas, poses, translations).astype(np.float64)
-        return np.einsum("jv,bvc->bjc", self.joint_regressor[self._named_rows].toarray(), v)
+        return self.regress_joints(v)
+
+    def regress_joints(self, vertices):
+        """Named joint centres ``(..., J, 3)`` of meshes ``(..., V, 3)`` of this model."""
+        v = np.asarray(vertices, dtype=np.float64)
+        if v.shape[-2:] != (self.n_vertices, 3):
+            raise ValueError(f"vertices must be (..., {self.n_vertices}, 3); got {v.shape}")
+        w = self.joint_regressor[self._named_rows]
+        flat = np.moveaxis(v, -2, 0).reshape(self.n_vertices, -1)
+        return np.moveaxis((w @ flat).reshape((w.shape[0],) + v.shape[:-2] + (3,)), 0, -2)
 
     def tpose(self, beta):
         """Rest-pose mesh ``(V, 3)`` of a shape (zero pose, zero translation), meters."""

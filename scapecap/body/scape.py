@@ -242,15 +242,13 @@ def pose_features(part_rotations, neighbors):
     features : list of P arrays (..., 9 * len(neighbors[p]))
     """
     r = np.asarray(part_rotations)
-    out = []
-    eye = np.eye(3)
-    for p, nb in enumerate(neighbors):
-        if not nb:
-            out.append(np.zeros(r.shape[:-3] + (0,)))
-            continue
-        rel = np.einsum("...ji,...qjk->...qik", r[..., p, :, :], r[..., nb, :, :]) - eye
-        out.append(rel.reshape(r.shape[:-3] + (9 * len(nb),)))
-    return out
+    pp = np.array([p for p, nb in enumerate(neighbors) for _ in nb], dtype=np.int64)
+    qq = np.array([q for nb in neighbors for q in nb], dtype=np.int64)
+    # all pairs at once: R_p^T R_q - I, (..., n_pairs, 3, 3) -> (..., 9 n_pairs), split per part
+    rel = np.swapaxes(r[..., pp, :, :], -1, -2) @ r[..., qq, :, :] - np.eye(3)
+    flat = rel.reshape(r.shape[:-3] + (9 * len(pp),))
+    cuts = np.cumsum([9 * len(nb) for nb in neighbors])[:-1]
+    return np.split(flat, cuts, axis=-1)
 
 
 def fit_pose_regression(features, deformed_edges, rest_edges, face_parts, ridge=1e-3):

@@ -101,7 +101,7 @@ def bench(path=None):
         rows.append(dict(name=f"scape mesh {tag} ({m.n_faces} tri)", value=round(synthesis_time(m) * 1e3, 2),
                          unit="ms", target=f"<= {tgt}"))
         rows.append(dict(name=f"scape meshes {tag} batch 64", value=round(synthesis_time(m, batch=64) * 1e3, 2),
-                         unit="ms/mesh", target=""))
+                         unit="ms/mesh", target=f"<= {tgt}"))
     try:
         from scapecap.body import scape_data
         from scapecap.body.bodies import template as mh_template

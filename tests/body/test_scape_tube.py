@@ -167,3 +167,15 @@ def test_skeleton_joints_tube(model, data):
     q = np.random.default_rng(7).uniform(-0.5, 0.5, model.n_dof)
     _, jt, _ = tube.tube_pose(data["template"], data["joints"], q, data["parents"])
     np.testing.assert_allclose(model.skeleton_joints(z, q, np.zeros(3)), jt, atol=2e-3)
+
+
+def test_regress_joints_batch(model):
+    rng = np.random.default_rng(8)
+    b = rng.normal(size=(2, model.n_betas)) * model.beta_std
+    q = rng.uniform(-0.5, 0.5, (2, model.n_dof))
+    t = rng.normal(size=(2, 3))
+    jb = model.joints_batch(b, q, t)
+    assert jb.shape == (2, len(model.joint_names), 3)
+    np.testing.assert_allclose(jb[1], model.joints(b[1], q[1], t[1]), atol=1e-5)
+    with pytest.raises(ValueError, match="vertices must be"):
+        model.regress_joints(np.zeros((5, 3)))
