@@ -97,8 +97,10 @@ def _user_training_set(folder, template_path):
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Model file to write (default: the embedded scapecap/data/scape_default.npz).")
 @click.option("--meshes", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Folder with pose/ and shape/ subfolders of registered PLY/OBJ meshes "
-                   "(default: generate the training sets from the MakeHuman assets).")
+              help="Folder with pose/ (the template body in many poses) and shape/ (many bodies "
+                   "in the template's pose) subfolders of PLY/OBJ meshes registered to --template "
+                   "(meters, +Z up, MakeHuman body topology). Default: generate the training sets "
+                   "from the MakeHuman assets.")
 @click.option("--template", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Template mesh (PLY/OBJ) the --meshes are registered to.")
 @click.option("--components", type=click.IntRange(1), default=None,
