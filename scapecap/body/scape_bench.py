@@ -134,6 +134,8 @@ def bench(path=None):
     return rows
 
 
-if __name__ == "__main__":  # pragma: no cover
-    for r in bench():
+if __name__ == "__main__":  # pragma: no cover - `python -m scapecap.body.scape_bench [MODEL]`
+    import sys
+
+    for r in bench(sys.argv[1] if len(sys.argv) > 1 else None):
         print(f"{r['name']:<55} {r['value']!s:>10} {r['unit']:<8} {r['target']}")
