@@ -261,36 +261,6 @@ def _placement_regression(template, pose_meshes, rotations, pose_joints, idx, ro
     return np.linalg.solve(feats.T @ feats + lam * np.eye(feats.shape[1]), feats.T @ r)
 
 
-def rigid_root_vertices(template, pose_meshes, pose_rotations, vertex_parts, parents, keep=0.3):
-    """Vertices of the root part that move most rigidly with it over the pose set.
-
-    The mesh is placed in the world by these vertices (see `ScapeModel`): for each vertex the
-    largest deviation over the poses from the root's rigid motion (rotation from
-    ``pose_rotations``, best translation over the current set) is computed, twice, keeping
-    the ``keep`` most rigid fraction.
-
-    Returns
-    -------
-    idx : (n,) int64, vertex indices.
-    """
-    root = int(np.nonzero(np.asarray(parents) < 0)[0][0])
-    idx = np.nonzero(np.asarray(vertex_parts) == root)[0]
-    if len(pose_meshes) == 0:
-        return idx
-    sel = idx
-    g = np.asarray(pose_rotations)[:, root]  # (K,3,3)
-    x = np.asarray(template)[idx]
-    y = np.asarray(pose_meshes)[:, idx]
-    gx = np.einsum("kij,vj->kvi", g, x)
-    local = np.arange(len(idx))
-    for _ in range(2):
-        t = (y[:, local] - gx[:, local]).mean(axis=1, keepdims=True)
-        dev = np.linalg.norm(y - gx - t, axis=2).max(axis=0)
-        local = np.argsort(dev, kind="stable")[: max(3, int(keep * len(idx)))]
-    sel = np.sort(idx[local])
-    return sel
-
-
 def _neighbor_matrix(neighbors):
     n = len(neighbors)
     m = np.zeros((n, n), np.int8)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import io
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -146,8 +145,9 @@ class ScapeModel:
         the template body (MakeHuman's default body), a plausible average adult; the PCA is
         of the deformations about it, so beta_mean is not zero.
     n_dof : int; pose_limits : (n_dof, 2) float radians, [lower, upper].
-    lowres : ScapeModel or None, the decimated model; ``lowres.to_full`` maps its meshes to
-        full resolution.
+    lowres : ScapeModel or None, the decimated model (3000 triangles by default), with
+        ``vertex_map`` (its vertices as indices of the full ones), ``bary_faces`` and
+        ``bary_weights`` (each full vertex on a low-res triangle) and ``upsample``.
     metadata : dict
     """
 
@@ -228,7 +228,6 @@ class ScapeModel:
         self.dof_names = list(getattr(self.kinematics, "dof_names", [f"dof{i}" for i in range(self.n_dof)]))
         self.pose_limits = np.stack([self.kinematics.lower, self.kinematics.upper], axis=1)
         self.lowres = None
-        self.to_full = None  # for a low-res model: (V_full, 3) face index + barycentrics
         if "lowres/template" in a:
             sub = {k[len("lowres/") :]: v for k, v in a.items() if k.startswith("lowres/")}
             for k in ("kinematics", "parents", "part_names", "metadata", "pose_neighbors"):
@@ -517,10 +516,3 @@ def save_arrays(path, arrays):
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     atomic_write_bytes(Path(path), buf.getvalue())
-
-
-def load_time(path=None):
-    """Seconds to load a model file (for the benchmark)."""
-    t = time.perf_counter()
-    ScapeModel.load(path)
-    return time.perf_counter() - t
