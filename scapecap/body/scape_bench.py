@@ -120,6 +120,12 @@ def bench(path=None):
     rows.append(dict(name="scape held-out bodies on PCA (mean)", value=round(err * 1e3, 2), unit="mm", target="<= 5"))
     err, _ = heldout_shape_error(model, sm, method="deformations")
     rows.append(dict(name="scape held-out bodies, paper's D projection", value=round(err * 1e3, 2), unit="mm", target=""))
+    from scapecap.body import trainset
+
+    ms = trainset.heldout_pose_set(0, 12)
+    jb = model.joints_batch(np.zeros((len(ms), model.n_betas)), ms.poses, ms.translations)
+    rows.append(dict(name="scape joints, held-out poses (mean)",
+                     value=round(float(np.linalg.norm(jb - ms.joints, axis=2).mean()) * 1e3, 3), unit="mm", target=""))
     _, hj = scape_data.heldout_shapes(n=20)
     jt = np.einsum("jv,nvc->njc", model.joint_regressor.toarray(), sm)
     rows.append(dict(name="scape joint regressor on held-out bodies (mean)",

@@ -96,12 +96,22 @@ def test_bad_input(model):
         model.tpose(np.full(model.n_betas, np.nan))
 
 
-def test_skeleton_joints_close_to_mesh_joints(model):
+def test_joints_close_to_mesh_regressed_joints(model):
     rng = np.random.default_rng(1)
     b = model.beta_mean + rng.normal(size=model.n_betas) * model.beta_std * 0.5
     q = rng.uniform(model.pose_limits[:, 0], model.pose_limits[:, 1]) * 0.3
     t = np.array([0.1, 0.2, 0.0])
-    js = model.skeleton_joints(b, q, t)
-    jm = model.joints(b, q, t)
+    js = model.joints(b, q, t)
+    jm = model.regress_joints(model.mesh(b, q, t))
     assert js.shape == (15, 3)
     assert np.linalg.norm(js - jm, axis=1).mean() < 0.02
+
+
+def test_joints_of_heldout_poses(model):
+    _assets()
+    from scapecap.body import trainset
+
+    ms = trainset.heldout_pose_set(0, 2)
+    z = np.zeros((len(ms), model.n_betas))
+    err = np.linalg.norm(model.joints_batch(z, ms.poses, ms.translations) - ms.joints, axis=2)
+    assert err.mean() < 1e-3

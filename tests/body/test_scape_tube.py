@@ -162,11 +162,11 @@ def test_learning_is_deterministic(data):
         np.testing.assert_array_equal(a1[k], a2[k], err_msg=k)
 
 
-def test_skeleton_joints_tube(model, data):
+def test_joints_tube_posed(model, data):
     z = np.zeros(model.n_betas)
     q = np.random.default_rng(7).uniform(-0.5, 0.5, model.n_dof)
     _, jt, _ = tube.tube_pose(data["template"], data["joints"], q, data["parents"])
-    np.testing.assert_allclose(model.skeleton_joints(z, q, np.zeros(3)), jt, atol=2e-3)
+    np.testing.assert_allclose(model.joints(z, q, np.zeros(3)), jt, atol=2e-3)
 
 
 def test_regress_joints_batch(model):
@@ -176,6 +176,8 @@ def test_regress_joints_batch(model):
     t = rng.normal(size=(2, 3))
     jb = model.joints_batch(b, q, t)
     assert jb.shape == (2, len(model.joint_names), 3)
-    np.testing.assert_allclose(jb[1], model.joints(b[1], q[1], t[1]), atol=1e-5)
+    np.testing.assert_allclose(jb[1], model.joints(b[1], q[1], t[1]), atol=1e-9)
+    jm = model.regress_joints(model.meshes(b, q, t))
+    np.testing.assert_allclose(jm, jb, atol=5e-3)
     with pytest.raises(ValueError, match="vertices must be"):
         model.regress_joints(np.zeros((5, 3)))
