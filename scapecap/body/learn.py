@@ -45,6 +45,7 @@ def learn_arrays(
     pose_rotations=None,
     pose_joints=None,
     neighbors=None,
+    shape_betas=None,
     kinematics="axis_angle",
     variance=0.95,
     n_components=None,
@@ -75,6 +76,9 @@ def learn_arrays(
         neighbours in the tree. Skinned training data should add every part whose skinning
         weight reaches the part's vertices (see `influence_neighbors`): the deformation is then
         exactly linear in the features.
+    shape_betas : (N, k) float or None
+        Shape coefficients of the shape set to use instead of a PCA (the low-resolution model
+        takes the full model's, so that the same beta means the same body in both).
     kinematics : str, name stored in the file (``"makehuman15"`` or ``"axis_angle"``).
     variance : float, fraction of shape variance to keep (ignored if ``n_components``).
     n_components : int or None
@@ -159,7 +163,14 @@ def learn_arrays(
 
     # -- PCA ---------------------------------------------------------------------------------
     progress("shape PCA", 0.8)
-    basis, betas, explained = scape.shape_pca(dmats, variance=variance, n_components=n_components)
+    if shape_betas is None:
+        basis, betas, explained = scape.shape_pca(dmats, variance=variance, n_components=n_components)
+    else:  # coefficients given (the full model's): the basis that reproduces them best
+        betas = np.asarray(shape_betas, dtype=np.float64)
+        x = (dmats - np.eye(3)).reshape(len(dmats), -1)
+        basis, *_ = np.linalg.lstsq(betas, x, rcond=None)  # (k, 9F)
+        explained = np.array([1.0 - np.sum((x - betas @ basis) ** 2) / max(np.sum(x**2), 1e-300)])
+        explained = np.repeat(explained, len(basis))
     del dmats
     k = len(basis)
     basis_cm = basis.reshape(k, n_faces, 3, 3).transpose(0, 2, 3, 1).reshape(k, -1)  # (k,(i,j,t))
@@ -186,6 +197,7 @@ def learn_arrays(
         shape_scale=scale.astype(np.float32),
         beta_std=beta_std.astype(np.float32),
         beta_mean=beta_mean.astype(np.float32),
+        shape_betas=betas.astype(np.float32),
     )
     # float16 storage of the pose coefficients: relative error 5e-4 of values that move edges
     # by millimetres, i.e. well below a micrometre
@@ -423,12 +435,14 @@ def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, prog
 
     progress("decimate", frac)
     keep, faces_low = lowres.decimate(ts.template, ts.faces, lowres_faces, ts.vertex_parts)
-    common["n_components"] = int(json.loads(str(arrays["metadata"]))["n_betas"])
+    common["n_components"] = None
+    common["shape_betas"] = arrays["shape_betas"].astype(np.float64)  # same shape coordinates
     low = learn_arrays(
         ts.template[keep], faces_low, ts.vertex_parts[keep], ts.parents, ts.part_names,
         ts.pose_meshes[:, keep], ts.shape_meshes[:, keep], ts.shape_joints,
         progress=sub(frac + 0.05, 0.98), **common,
     )
+    low["beta_mean"], low["beta_std"] = arrays["beta_mean"], arrays["beta_std"]
     fi, w, _ = lowres.barycentric_map(ts.template, ts.template[keep], low["faces"])
     for key, val in low.items():
         if key not in ("format_version", "kinematics", "parents", "part_names", "pose_neighbors"):

@@ -115,3 +115,12 @@ def test_joints_of_heldout_poses(model):
     z = np.zeros((len(ms), model.n_betas))
     err = np.linalg.norm(model.joints_batch(z, ms.poses, ms.translations) - ms.joints, axis=2)
     assert err.mean() < 1e-3
+
+
+def test_lowres_shares_shape_coordinates(model):
+    lo = model.lowres
+    b = model.beta_mean + 2 * model.beta_std * np.random.default_rng(2).standard_normal(model.n_betas)
+    q = np.random.default_rng(3).uniform(model.pose_limits[:, 0], model.pose_limits[:, 1]) * 0.3
+    t = np.array([0.2, 0.0, 0.1])
+    d = np.linalg.norm(lo.mesh(b, q, t) - model.mesh(b, q, t)[lo.vertex_map], axis=1)
+    assert d.mean() < 5e-3

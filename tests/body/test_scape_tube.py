@@ -126,6 +126,11 @@ def test_lowres_model(data):
     full = m.mesh(z, q, np.zeros(3))
     low = lo.mesh(z, q, np.zeros(3))
     np.testing.assert_allclose(low, full[lo.vertex_map], atol=3e-3)
+    # the same beta is the same body at both resolutions
+    b = m.beta_mean + 2 * m.beta_std * np.random.default_rng(9).standard_normal(m.n_betas)
+    np.testing.assert_allclose(lo.beta_std, m.beta_std)
+    d = np.linalg.norm(lo.tpose(b) - m.tpose(b)[lo.vertex_map], axis=1)
+    assert d.mean() < 2e-3
     up = lo.upsample(low)
     assert up.shape == full.shape
     assert np.linalg.norm(up - full, axis=1).mean() < 5e-3
