@@ -15,6 +15,7 @@ from scapecap.errors import InputError
 
 #: (module, attribute) of each subcommand, in the order of the pipeline.
 COMMANDS = [
+    ("scapecap.body.cli", "command"),
     ("scapecap.calib.cli", "command"),
     ("scapecap.calib.cli", "convert_command"),
     ("scapecap.synth.cli", "command"),
