@@ -51,4 +51,7 @@ def bench() -> list:
     dt, _ = _timeit(lambda: lbs.pose_body(body, poses[:20], joints_rest=J), repeat=2)
     rows.append({"name": "LBS 13380 vertices (batch 20)", "value": dt / 20 * 1e3,
                  "unit": "ms/pose", "target": "<= 40"})
+    from .scape_bench import bench as scape_bench  # the SCAPE model's rows (scape branch)
+
+    rows += scape_bench()
     return rows
