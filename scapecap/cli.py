@@ -19,6 +19,7 @@ COMMANDS = [
     ("scapecap.calib.cli", "command"),
     ("scapecap.calib.cli", "convert_command"),
     ("scapecap.synth.cli", "command"),
+    ("scapecap.background.cli", "command"),
 ]
 
 
