@@ -15,7 +15,11 @@ from scapecap.errors import InputError
 
 #: (module, attribute) of each subcommand, in the order of the pipeline.
 COMMANDS = [
+    ("scapecap.body.cli", "command"),
+    ("scapecap.calib.cli", "command"),
+    ("scapecap.calib.cli", "convert_command"),
     ("scapecap.synth.cli", "command"),
+    ("scapecap.background.cli", "command"),
 ]
 
 

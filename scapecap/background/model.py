@@ -15,10 +15,16 @@ is split into
   with one or a few plates we use the noise spread itself, which is the same normalisation when
   the noise is Gaussian.
 
-A pixel is *foreground* when ``CD > cd`` or ``alpha < shadow_low`` or ``alpha > highlight_high``;
-otherwise it is *shadow* (``alpha < 1 - bg_band``), *highlight* (``alpha > 1 + bg_band``) or
-*background*. Global exposure flicker scales ``alpha`` of every pixel alike and leaves ``CD``
-nearly unchanged, so it is absorbed in the same way.
+Global exposure flicker scales ``alpha`` of every pixel alike and leaves ``CD`` unchanged:
+``alpha`` is divided by its median over the frame first. A pixel is then *foreground* when
+``CD > cd`` or ``alpha < shadow_low`` or ``alpha > highlight_high``; otherwise it is a shadow
+(``alpha < 1 - bg_band``) or highlight (``alpha > 1 + bg_band``) *candidate*, or background.
+Two tests beyond Horprasert et al. then look at a candidate's neighbourhood (the window's pixels
+that are not already foreground, so nothing bleeds in from the person): its RMS ``CD`` above
+``cd_local`` (a dark body part of nearly the background's hue: small but consistent ``CD``;
+a real shadow: noise only), and optionally (``ncc > 0``) the correlation of its texture with
+the plate's (a real shadow keeps the floor's texture). Candidates that pass both are *shadow*
+or *highlight*, never foreground.
 
 The spread ``s`` comes from the plates when there are several (per-pixel variance, smoothed over
 a small window so that a few plates give a stable estimate) and otherwise from a robust
@@ -59,8 +65,8 @@ class Thresholds:
     close_px : int
         Radius of the morphological closing (bridges gaps), pixels; 0 = none.
     max_hole : float
-        Holes (background regions enclosed by foreground) smaller than this fraction of their
-        component's area are filled; larger ones (e.g. the gap between an arm and the body) stay.
+        Holes (background regions enclosed by foreground) smaller than this fraction of the
+        silhouette's area are filled; larger ones (e.g. the gap between an arm and the body) stay.
     keep_fraction : float
         Connected components smaller than this fraction of the largest are dropped.
     min_area : int
@@ -70,11 +76,26 @@ class Thresholds:
         shadow keeps the plate's texture, so a candidate whose local normalised cross-correlation
         with the plate is below ``ncc`` is foreground (a body part of the background's hue).
         0 disables the test.
+    cd_local : float
+        Shadow and highlight candidates whose chromaticity distortion, RMS over the window's
+        non-foreground pixels (``ncc_window``), exceeds this are foreground: a dark body part
+        of nearly the background's hue has a small but consistent ``CD``, a real shadow only
+        noise (RMS about 1.4). 0 disables the test.
+    adapt : bool
+        When the frame's median ``CD^2`` exceeds that of pure noise (the noise spread was
+        underestimated, as with JPEG frames), scale ``CD`` down to match; never up.
+    halo_px : int
+        For lossy input (JPEG frames, videos: chroma at half resolution, ringing): in a ring of
+        this many pixels along the foreground's border, a pixel stays foreground only if its
+        luma differs from the (exposure-corrected) plate by more than ``halo_luma``. 0 = off;
+        the CLI picks 2 for JPEG frames and lossy videos, 0 for lossless frames and videos.
+    halo_luma : float
+        Grey levels; see ``halo_px``.
     gain : bool
         Divide ``alpha`` by its median over the image first (global exposure flicker), so that
         ``shadow_low``, ``highlight_high`` and ``bg_band`` are relative to the frame's exposure.
     ncc_window : int
-        Side of the correlation window, pixels (odd).
+        Side of the window of the ``cd_local`` and ``ncc`` tests, pixels (odd).
     texture : float
         The plate counts as textured where its local standard deviation (grey) exceeds
         ``texture`` times the noise spread.
@@ -91,8 +112,12 @@ class Thresholds:
     max_hole: float = 0.01
     keep_fraction: float = 0.05
     min_area: int = 50
-    ncc: float = 0.5
+    ncc: float = 0.0
     gain: bool = True
+    cd_local: float = 2.0
+    adapt: bool = True
+    halo_px: int = 0
+    halo_luma: float = 20.0
     ncc_window: int = 5
     texture: float = 2.5
 
@@ -115,6 +140,8 @@ class Thresholds:
             raise ValueError(f"keep_fraction must be in [0, 1]; got {self.keep_fraction}")
         if self.ncc_window < 3 or self.ncc_window % 2 == 0:
             raise ValueError(f"ncc_window must be an odd integer >= 3; got {self.ncc_window}")
+        if self.halo_px < 0:
+            raise ValueError(f"halo_px must be >= 0; got {self.halo_px}")
         if not 0 <= self.max_hole <= 1:
             raise ValueError(f"max_hole must be in [0, 1]; got {self.max_hole}")
         return self
@@ -177,6 +204,8 @@ def estimate_noise_sigma(image: np.ndarray) -> np.ndarray:
     out = []
     for c in range(img.shape[2]):
         r = cv2.filter2D(img[..., c], cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+        if r.size > 40000:
+            r = r[::2, ::2]  # a quarter of the responses is plenty for a median
         out.append(float(np.median(np.abs(r))) / (0.6745 * 6.0))
     return np.array(out)
 
@@ -280,17 +309,22 @@ class Classifier:
         self.denom = (1.0 / inv_denom).astype(np.float32)
         k = self.t.ncc_window
         self.ksize = (k, k)
-        gray = (model.mean @ _GRAY).astype(np.float32)
-        # window means with the window clipped at the image border (as in _ncc)
-        ones = np.ones_like(gray)
-        n = cv2.boxFilter(ones, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        mu = cv2.boxFilter(gray, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT) / n
-        var = np.maximum(cv2.boxFilter(gray * gray, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT) / n - mu * mu, 0)
-        noise = (model.spread @ _GRAY) / np.sqrt(1.0 + 1.0 / model.n_plates)
-        self.textured = (np.sqrt(var) > self.t.texture * noise) if self.t.ncc > 0 else None
-        self.gray_e = gray.astype(np.float32)
-        self.mu_e = mu.astype(np.float32)
-        self.sd_e = np.sqrt(var).astype(np.float32)
+        self.y_e = (model.mean @ _GRAY).astype(np.float32)
+        self.textured = None
+        if self.t.ncc > 0:
+            gray = (model.mean @ _GRAY).astype(np.float32)
+            # window means with the window clipped at the image border (as in _ncc)
+            def bsum(img):
+                return cv2.boxFilter(img, -1, self.ksize, normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+            n = bsum(np.ones_like(gray))
+            mu = bsum(gray) / n
+            var = np.maximum(bsum(gray * gray) / n - mu * mu, 0)
+            noise = (model.spread @ _GRAY) / np.sqrt(1.0 + 1.0 / model.n_plates)
+            self.textured = np.sqrt(var) > self.t.texture * noise
+            self.gray_e = gray
+            self.mu_e = mu.astype(np.float32)
+            self.sd_e = np.sqrt(var).astype(np.float32)
 
     def _cd2(self, frame: np.ndarray):
         frame = np.asarray(frame)
@@ -312,6 +346,28 @@ class Classifier:
         alpha, cd2, _ = self._cd2(frame)
         np.maximum(cd2, 0, out=cd2)
         return alpha, np.sqrt(cd2)
+
+    def _local_mean(self, values, ys, xs, fg):
+        """Mean of ``values`` ((H, W) float32) over the non-foreground pixels of the
+        ``ncc_window`` window around each pixel ``(ys, xs)``, from integral images over the
+        pixels' bounding box; 0 where fewer than a third of the window is left."""
+        r = self.t.ncc_window // 2
+        h, w = values.shape
+        cy0, cy1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
+        cx0, cx1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
+        crop = (slice(cy0, cy1), slice(cx0, cx1))
+        wgt = (~fg[crop]).astype(np.float32)
+        y0, y1 = np.maximum(ys - r, 0) - cy0, np.minimum(ys + r + 1, h) - cy0
+        x0, x1 = np.maximum(xs - r, 0) - cx0, np.minimum(xs + r + 1, w) - cx0
+
+        def box(img):
+            S = cv2.integral(img, sdepth=cv2.CV_64F)
+            return S[y1, x1] - S[y0, x1] - S[y1, x0] + S[y0, x0]
+
+        n = box(wgt)
+        mean = box(np.maximum(values[crop], 0) * wgt) / np.maximum(n, 1.0)
+        mean[n < (self.t.ncc_window ** 2) / 3.0] = 0.0
+        return mean
 
     def _ncc(self, f, ys, xs, fg=None):
         """Normalised cross-correlation of the frame's and the plate's grey levels in the window
@@ -357,12 +413,22 @@ class Classifier:
     def __call__(self, frame: np.ndarray):
         alpha, cd2, f = self._cd2(frame)
         t = self.t
+        g = 1.0
         if t.gain:
             # global exposure change: the median brightness ratio (the person covers less than
             # half of the image), from a 1-in-16 subsample
             g = float(np.median(alpha[::4, ::4]))
             if 0.5 < g < 2.0:
                 alpha *= 1.0 / g
+            else:
+                g = 1.0
+        if t.adapt:
+            # noise underestimated (e.g. JPEG frames: the plate's fine-grain noise is smoothed
+            # away, the frame-to-plate differences are not): scale CD^2 so that its median over
+            # the frame is that of pure noise, chi^2 with 2 dof: 2 ln 2
+            k = float(np.median(cd2[::4, ::4])) / (2.0 * np.log(2.0))
+            if k > 1.0:
+                cd2 *= 1.0 / min(k, 100.0)
         fg = cd2 > t.cd * t.cd
         fg |= alpha < t.shadow_low
         fg |= alpha > t.highlight_high
@@ -374,6 +440,21 @@ class Classifier:
                 lost = self._ncc(f, ys, xs, fg) < t.ncc  # NaN (too little context): kept
                 fg[ys[lost], xs[lost]] = True
                 cand[ys[lost], xs[lost]] = False
+        if t.cd_local > 0:
+            ys, xs = np.nonzero(cand)
+            if ys.size:
+                lost = self._local_mean(cd2, ys, xs, fg) > t.cd_local * t.cd_local
+                fg[ys[lost], xs[lost]] = True
+                cand[ys[lost], xs[lost]] = False
+        if t.halo_px > 0:
+            # lossy input (JPEG, video): chroma is stored at half resolution and rings, so the
+            # person's colour bleeds into the background next to it. In a ring of halo_px pixels
+            # along the foreground's border, keep only pixels with a clear luma difference.
+            y = cv2.transform(f, _GRAY[None, :])
+            luma = np.abs(y - g * self.y_e) > t.halo_luma
+            disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * t.halo_px + 1, 2 * t.halo_px + 1))
+            inner = cv2.erode(fg.view(np.uint8), disk, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+            fg &= inner | luma
         shadow = cand & (alpha < 1.0)
         highlight = cand & (alpha > 1.0)
         return fg, shadow, highlight

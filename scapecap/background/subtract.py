@@ -8,8 +8,11 @@ worker builds each camera's background model once and reads videos sequentially.
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 import os
+import sys
 import tempfile
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +58,7 @@ class FrameResult:
     fg_px: int = -1
     shadow_px: int = -1
     error: str | None = None
+    cpu_s: float = 0.0  # CPU seconds the worker spent on this camera-frame (model building included)
 
 
 def write_mask(path, mask: np.ndarray) -> Path:
@@ -106,6 +110,30 @@ def truth_path(root, cam: str, frame: str) -> Path:
     return Path(root) / "truth" / "masks" / cam / f"{frame}.png"
 
 
+#: Video codecs (FourCC) that store frames losslessly, without chroma subsampling.
+LOSSLESS_FOURCC = {"FFV1", "HFYU", "FFVH", "UTVD", "MAGY", "PNG ", "MPNG", "RGBA", "BGRA", "RAW ", "LAGS"}
+
+
+def video_fourcc(path) -> str:
+    cap = cv2.VideoCapture(str(path))
+    code = int(cap.get(cv2.CAP_PROP_FOURCC))
+    cap.release()
+    return "".join(chr((code >> (8 * i)) & 0xFF) for i in range(4))
+
+
+def lossy_input(take: Take) -> bool:
+    """True when any selected camera's frames are JPEG files or a video in a lossy codec
+    (chroma subsampled: colour bleeds next to the person; see Thresholds.halo_px)."""
+    for cam in take.camera_names:
+        video = take._videos.get(cam)
+        if video is not None and video_fourcc(video).upper() not in LOSSLESS_FOURCC:
+            return True
+        files = take._frame_files.get(cam, {})
+        if any(p.suffix.lower() in (".jpg", ".jpeg") for p in files.values()):
+            return True
+    return False
+
+
 def check_take(take: Take, frames: list[str], options: Options) -> None:
     """Up-front checks before anything is written; InputError naming the camera and file.
 
@@ -121,6 +149,13 @@ def check_take(take: Take, frames: list[str], options: Options) -> None:
         if options.method == "horprasert":
             take.background_plates(cam)  # raises naming the camera and folder
         w, h = take.camera(cam).size_wh
+        video = take._videos.get(cam)
+        if video is not None:
+            cap = cv2.VideoCapture(str(video))
+            vw, vh = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            cap.release()
+            if (vw, vh) != (w, h):
+                raise InputError(f"{video}: video is {vw}x{vh} but the calibration says {w}x{h} for camera '{cam}'")
         for frame in frames:
             path = take.frame_path(cam, frame)
             if path is None:
@@ -172,6 +207,7 @@ def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
     out = []
     for frame in frames:
         path = Path(masks_dir) / cam / f"{frame}.png"
+        c0 = time.process_time()
         try:
             if path.is_file() and not force:
                 out.append(_kept(take, cam, frame, path))
@@ -183,7 +219,7 @@ def _horprasert_chunk(cam: str, frames: list[str]) -> list[FrameResult]:
             score = _score(take.root, cam, frame, binary)
             write_mask(path, mask)
             out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary)),
-                                   int(np.count_nonzero(shadow & ~binary))))
+                                   int(np.count_nonzero(shadow & ~binary)), cpu_s=time.process_time() - c0))
         except InputError as e:
             out.append(FrameResult(cam, frame, "failed", error=str(e)))
     return out
@@ -248,6 +284,7 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
                 errors[frame] = str(e)
                 yield None
 
+    c0 = time.process_time()
     gen = mog2_masks(reader(), plates, opt.mog2_history, opt.mog2_var_threshold, opt.thresholds, sigma=opt.sigma,
                      noise_floor=opt.mog2_noise_floor)
     for frame, mask in zip(frames, gen):
@@ -261,7 +298,9 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
             binary = mask > 0
             score = _score(take.root, cam, frame, binary)
             write_mask(path, mask)
-            out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary))))
+            c1 = time.process_time()
+            out.append(FrameResult(cam, frame, "written", score, int(np.count_nonzero(binary)), cpu_s=c1 - c0))
+            c0 = c1
         except InputError as e:
             out.append(FrameResult(cam, frame, "failed", error=str(e)))
     return out
@@ -270,6 +309,19 @@ def _mog2_camera(cam: str, frames: list[str]) -> list[FrameResult]:
 def _run_task(task):
     kind, cam, frames = task
     return _mog2_camera(cam, frames) if kind == "mog2" else _horprasert_chunk(cam, frames)
+
+
+def _pool_context():
+    """How workers start: a fork of this process, the fastest, unless an OpenGL renderer may be
+    running here (moderngl imported, e.g. ``scapecap synth`` ran in the same process): forking a
+    process whose driver threads hold locks deadlocks the children, so the workers then come
+    from a fork server, which imports this module once (and re-imports the main script: a
+    script needs the usual ``if __name__ == "__main__":`` guard in that case)."""
+    if "moderngl" not in sys.modules:
+        return multiprocessing.get_context("fork")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["scapecap.background.subtract"])
+    return ctx
 
 
 def _chunks(take: Take, frames: list[str], options: Options, jobs: int) -> list[tuple]:
@@ -292,7 +344,8 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
     options : Options
     masks_dir : path, optional (default ``<take>/masks``)
     jobs : int
-        Worker processes; 1 runs in this process.
+        Worker processes; 1 runs in this process. Workers are forked, or come from a fork
+        server when an OpenGL renderer may run in this process (see ``_pool_context``).
     force : bool
         Recompute masks that exist already.
     progress : callable(n_done: int), optional
@@ -313,6 +366,7 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
     tasks = _chunks(take, frames, options, jobs)
     results = []
     if jobs <= 1 or len(tasks) == 1:
+        threads = cv2.getNumThreads()
         _init_worker(take, options, masks_dir, force)
         try:
             for task in tasks:
@@ -323,8 +377,9 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
         finally:
             _WORKER.clear()
             take.close()
+            cv2.setNumThreads(threads)  # the caller's setting back
     else:
-        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context(), initializer=_init_worker,
                                  initargs=(take, options, masks_dir, force)) as pool:
             for r in pool.map(_run_task, tasks):
                 results += r

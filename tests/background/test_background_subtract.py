@@ -129,8 +129,18 @@ def test_video_input(tmp_path):
     r = run_cli(root, "--jobs", "2")
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in (root / "masks" / "cam1").glob("*.png")) == ["000000.png", "000001.png", "000002.png"]
+    assert json.loads((root / "masks" / "summary.json").read_text())["thresholds"]["halo_px"] == 0  # FFV1 is lossless
     for cam in ("cam0", "cam1"):
         assert _mean_iou(root, cam, ["000000", "000001", "000002"]) >= 0.95
+    # a video of the wrong size is refused before anything is written
+    small = cv2.VideoWriter(str(root / "videos" / "cam1.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 25, (160, 120))
+    for _ in range(3):
+        small.write(np.zeros((120, 160, 3), np.uint8))
+    small.release()
+    shutil.rmtree(root / "masks")
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam1.avi" in r.output and "160x120" in r.output
+    assert not (root / "masks").exists()
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -218,3 +228,29 @@ def test_parallel_equals_serial(toy, tmp_path):
     for p in sorted((tmp_path / "a").rglob("*.png")):
         q = tmp_path / "b" / p.relative_to(tmp_path / "a")
         np.testing.assert_array_equal(read_mask(p), read_mask(q))
+
+
+def test_truncated_plate_names_file(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    p = root / "background" / "cam1.png"
+    p.write_bytes(p.read_bytes()[:100])
+    r = run_cli(root)
+    assert r.exit_code == 2 and "cam1.png" in r.output and "truncated" in r.output
+    assert not (root / "masks").exists()
+
+
+def test_jpeg_frames_get_the_halo_ring(toy, tmp_path):
+    root = _copy(toy, tmp_path)
+    for p in list((root / "frames").rglob("*.png")) + list((root / "background").glob("*.png")):
+        cv2.imwrite(str(p.with_suffix(".jpg")), cv2.imread(str(p)), [cv2.IMWRITE_JPEG_QUALITY, 85])
+        p.unlink()
+    r = run_cli(root)
+    assert r.exit_code == 0, r.output
+    s = json.loads((root / "masks" / "summary.json").read_text())
+    assert s["thresholds"]["halo_px"] == 2
+    with_ring = [s["cameras"][c]["iou_mean"] for c in ("cam0", "cam1")]
+    assert min(with_ring) >= 0.93  # 320x240 toy, q85; without the ring about 0.79
+    r = run_cli(root, "--halo-px", "0", "-o", tmp_path / "noring")
+    s0 = json.loads((tmp_path / "noring" / "summary.json").read_text())
+    assert s0["thresholds"]["halo_px"] == 0
+    assert np.mean(with_ring) > np.mean([s0["cameras"][c]["iou_mean"] for c in ("cam0", "cam1")]) + 0.05
