@@ -112,3 +112,18 @@ def test_init_pose_file(tmp_path, rendered):
     assert r.exit_code == 0, r.output
     doc = json.loads((take / "track" / "cylinders.json").read_text())
     assert len(doc["frames"]) == 1 and doc["frames"][0]["initialized"]
+
+
+def test_quality_against_truth(tmp_path, rendered):
+    from scapecap.track.quality import evaluate_take
+
+    take = make_take(tmp_path / "take", rendered, rgb=False)
+    assert run([str(take), *FAST, "--no-overlays"]).exit_code == 0
+    doc = json.loads((take / "track" / "cylinders.json").read_text())
+    truth = {"frames": [{"frame": f["frame"], "joints": {k: [v[0] + 0.01, v[1], v[2]] for k, v in f["joints"].items()}}
+                        for f in doc["frames"]]}
+    (take / "truth").mkdir()
+    (take / "truth" / "subject.json").write_text(json.dumps(truth))
+    q = evaluate_take(take)
+    assert q["evaluated"] == 2 and abs(q["mean_mm"] - 10.0) < 1e-6 and q["lost"] == 0
+    assert set(q["per_joint_mm"]) == set(doc["joint_names"])
