@@ -13,7 +13,9 @@ weighted particles of iteration k-1,
 
 and the first one is a Gaussian at the starting point (the tracked pose and the mean shape).
 The temperature t(k) is chosen by bisection so that the effective sample size
-``1 / sum pi_i^2`` is ``survival * N`` (about half of the samples get resampled).
+``1 / sum pi_i^2`` is ``survival * N`` (about half of the samples get resampled); the
+temperature and the resampling helpers are those of :mod:`scapecap.fit.anneal` (shared with
+the cylinder tracker).
 
 Beyond the paper, for accuracy per evaluation:
 
@@ -33,6 +35,8 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
+
+from scapecap.fit.anneal import annealed_weights, annealing_exponent, reflect_into, systematic_resample
 
 #: A batch cost function: (N, D) states -> (N,) costs (lower is better; eq. 5).
 BatchCost = Callable[[np.ndarray], np.ndarray]
@@ -84,69 +88,26 @@ class SearchResult:
     level: int = 0
 
 
-def effective_sample_size(weights: np.ndarray) -> float:
-    """``1 / sum w_i^2`` of normalized weights ``(N,)``."""
-    w = np.asarray(weights, dtype=np.float64)
-    w = w / w.sum()
-    return float(1.0 / np.sum(w * w))
-
-
-def _normalize(logw: np.ndarray) -> np.ndarray:
-    z = logw - np.max(logw)
-    w = np.exp(z)
-    return w / w.sum()
-
-
-def anneal_temperature(costs: np.ndarray, log_extra: np.ndarray | None = None, survival: float = 0.5,
-                       t_max: float = 1e9) -> tuple[float, np.ndarray]:
-    """Temperature t and weights ``∝ exp(-t cost + log_extra)`` with ESS = ``survival * N``.
+def anneal_temperature(costs: np.ndarray, log_extra: np.ndarray | None = None,
+                       survival: float = 0.5) -> tuple[float, np.ndarray]:
+    """Temperature t (``annealing_exponent`` of :mod:`scapecap.fit.anneal`: ESS / N = ``survival``)
+    and the normalized weights ``∝ exp(-t (cost - min) + log_extra)``.
 
     Parameters
     ----------
-    costs : (N,) float, -log p(I|s).
-    log_extra : (N,) float or None, log prior minus log importance density (not annealed).
-    survival : float in (0, 1], wanted effective sample size as a fraction of N.
-
-    Returns
-    -------
-    t : float >= 0; weights : (N,) float64 summing to 1.
+    costs : (N,) float, -log p(I|s); non-finite costs get weight 0.
+    log_extra : (N,) float or None, log prior (minus log importance density), not annealed.
+    survival : float in (0, 1].
     """
-    c = np.asarray(costs, dtype=np.float64)
-    n = len(c)
-    extra = np.zeros(n) if log_extra is None else np.asarray(log_extra, dtype=np.float64)
-    finite = np.isfinite(c)
-    c = np.where(finite, c, np.nanmax(np.where(finite, c, -np.inf)) if finite.any() else 0.0)
-    extra = np.where(finite, extra, -np.inf)
-    target = survival * n
-
-    def ess(t):
-        return effective_sample_size(_normalize(-t * (c - c.min()) + extra))
-
-    if ess(0.0) <= target or np.ptp(c) == 0.0:
-        return 0.0, _normalize(extra)
-    lo, hi = 0.0, 1.0 / max(np.ptp(c), 1e-300)
-    while ess(hi) > target and hi < t_max:
-        lo, hi = hi, hi * 4.0
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        if ess(mid) > target:
-            lo = mid
-        else:
-            hi = mid
-    t = 0.5 * (lo + hi)
-    return t, _normalize(-t * (c - c.min()) + extra)
-
-
-def _reflect(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Fold values back into [lower, upper] by reflection (then clip, for far outliers)."""
-    span = upper - lower
-    finite = np.isfinite(span) & (span > 0)
-    y = x.copy()
-    if finite.any():
-        lo, sp = lower[finite], span[finite]
-        u = np.mod(y[..., finite] - lo, 2 * sp)
-        y[..., finite] = lo + np.where(u > sp, 2 * sp - u, u)
-    return np.clip(y, lower, upper)
+    t = annealing_exponent(costs, survival)
+    w = annealed_weights(costs, t)
+    if log_extra is not None:
+        e = np.asarray(log_extra, dtype=np.float64)
+        lw = np.log(np.maximum(w, 1e-300)) + e - np.max(e)
+        lw[w <= 0] = -np.inf
+        w = np.exp(lw - np.max(lw))
+        w /= w.sum()
+    return t, w
 
 
 def _log_mixture(x: np.ndarray, centres: np.ndarray, weights: np.ndarray, std: np.ndarray) -> np.ndarray:
@@ -245,12 +206,12 @@ def importance_search(cost_fns: Sequence[BatchCost], x0, std0, lower, upper, sta
                 mean = weights @ particles
                 centres = np.vstack([particles, mean[None]])
                 cw = np.concatenate([weights * (1.0 - mean_fraction), [mean_fraction]])
-                parents = rng.choice(len(centres), size=n, p=cw / cw.sum())
+                parents = systematic_resample(cw / cw.sum(), rng, n)
                 base = centres[parents].copy()
             noise = rng.standard_normal((n, d)) * std
             xs = base.copy()
             xs[:, active] = base[:, active] + noise[:, active]
-            xs = _reflect(xs, lower, upper)
+            xs = reflect_into(xs, lower, upper)
             xs[0] = best  # elitism: the best state survives (x0 itself at the very first iteration)
             costs = evaluate(xs, level) if best_cost == np.inf else np.concatenate(
                 [[best_cost], evaluate(xs[1:], level)])
