@@ -1,0 +1,308 @@
+"""Fit the SCAPE model to one frame's silhouettes: s = (beta, joint angles, T) (paper section 4).
+
+The state vector is ``s = concat(beta (B,), pose (P,), T (3,))`` (:class:`BodySpace`). The
+search (:func:`scapecap.fit.search.importance_search`) starts from a Gaussian at the tracked
+pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stages`):
+
+1. ``shape+torso``: beta, T, root and torso/head angles, on the low-resolution mesh and image;
+2. ``limbs``: arm and leg angles, low resolution;
+3. ``all``: everything, low resolution, narrower;
+4. ``fine``: everything at full resolution, narrow;
+
+then the deterministic pattern search (:mod:`scapecap.fit.refine`) at full resolution, which is
+kept only while it lowers the cost faster per evaluation than the last stochastic stage did.
+
+The prior p(s) is the box of the joint limits and a Gaussian N(0, beta_std^2) on beta.
+
+The model object needs (``scapecap.body.model.ScapeModel``): ``n_betas``, ``beta_std``,
+``n_dof``, ``dof_names``, ``pose_limits (P, 2)``, ``faces``, ``meshes(betas, poses, Ts)``,
+``mesh``, ``joints``, ``joint_names`` and optionally ``lowres`` (the same for a decimated mesh).
+The likelihood objects need ``costs(VB (N, V, 3)) -> (N,)`` and ``precision_recall(V) -> dict``
+(``scapecap.render.cost.Likelihood``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from scapecap.fit.refine import pattern_search
+from scapecap.fit.search import Stage, importance_search
+
+FORMAT_VERSION = 1
+
+#: The named joints of the file formats (DESIGN.md).
+JOINT_NAMES = ("pelvis", "neck", "head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
+               "l_wrist", "r_wrist", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
+
+_GROUP_WORDS = (
+    ("arms", ("shoulder", "elbow", "wrist", "arm", "hand", "clavicle")),
+    ("legs", ("hip", "knee", "ankle", "leg", "foot")),
+    ("root", ("root", "global")),
+)
+
+
+def dof_group(name: str) -> str:
+    """Partition of a pose DOF by its name: 'root', 'torso' (spine, neck, head), 'arms', 'legs'."""
+    n = name.lower()
+    for group, words in _GROUP_WORDS:
+        if any(w in n for w in words):
+            return group
+    return "torso"
+
+
+@dataclass(frozen=True)
+class BodySpace:
+    """Layout of the state vector ``s = (beta, pose, T)`` of one model.
+
+    n_betas, n_dof : int. beta_std : (B,) prior std. lower, upper : (D,) box of s (joint limits;
+    beta within +-4 std; T unbounded). groups : (D,) str, the partition of each dimension
+    ('shape', 'root', 'torso', 'arms', 'legs', 'T'). names : (D,) str.
+    """
+
+    n_betas: int
+    n_dof: int
+    beta_std: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    groups: tuple
+    names: tuple
+
+    @property
+    def dim(self) -> int:
+        return self.n_betas + self.n_dof + 3
+
+    def split(self, x: np.ndarray):
+        """(..., D) -> beta (..., B), pose (..., P), T (..., 3)."""
+        x = np.asarray(x, dtype=np.float64)
+        b, p = self.n_betas, self.n_dof
+        return x[..., :b], x[..., b:b + p], x[..., b + p:]
+
+    def join(self, beta, pose, translation) -> np.ndarray:
+        return np.concatenate([np.asarray(beta, float).ravel(), np.asarray(pose, float).ravel(),
+                               np.asarray(translation, float).ravel()])
+
+    def mask(self, *groups) -> np.ndarray:
+        """(D,) bool, the dimensions in any of ``groups``."""
+        return np.isin(np.asarray(self.groups), groups)
+
+
+def body_space(model, beta_bound: float = 4.0) -> BodySpace:
+    """The :class:`BodySpace` of a model (see the module docstring for what it needs)."""
+    nb, nd = int(model.n_betas), int(model.n_dof)
+    std = np.asarray(model.beta_std, dtype=np.float64).reshape(nb)
+    lim = np.asarray(model.pose_limits, dtype=np.float64).reshape(nd, 2)
+    names = list(getattr(model, "dof_names", None) or [f"dof{i}" for i in range(nd)])
+    lower = np.concatenate([-beta_bound * std, lim[:, 0], np.full(3, -np.inf)])
+    upper = np.concatenate([beta_bound * std, lim[:, 1], np.full(3, np.inf)])
+    groups = ("shape",) * nb + tuple(dof_group(n) for n in names) + ("T",) * 3
+    all_names = tuple(f"beta{i}" for i in range(nb)) + tuple(names) + ("tx", "ty", "tz")
+    return BodySpace(nb, nd, std, lower, upper, groups, all_names)
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Settings of one frame's fit (every field has a command-line option or a sane default).
+
+    evaluations : total likelihood evaluations per frame (the paper: about 1,500).
+    particles : N, samples per importance-sampling iteration.
+    refine : run the deterministic refinement after the search.
+    refine_fraction : share of the budget for the refinement.
+    fine_fraction : share of the budget for the full-resolution stochastic stage.
+    coarse_scale : image scale of the coarse level (the low-resolution mesh is used there too).
+    survival : effective-sample-size fraction for the annealing temperature.
+    std_shape : first importance std of beta, in prior stds. std_root, std_torso, std_limbs :
+        of the angles, radians. std_translation : meters.
+    """
+
+    evaluations: int = 1500
+    particles: int = 40
+    refine: bool = True
+    refine_fraction: float = 0.25
+    fine_fraction: float = 0.1
+    coarse_scale: float = 0.5
+    survival: float = 0.5
+    std_shape: float = 1.0
+    std_root: float = 0.08
+    std_torso: float = 0.1
+    std_limbs: float = 0.2
+    std_translation: float = 0.04
+
+
+def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
+    """(D,) standard deviations of the first importance function."""
+    per = {"shape": None, "root": config.std_root, "torso": config.std_torso, "arms": config.std_limbs,
+           "legs": config.std_limbs, "T": config.std_translation}
+    out = np.empty(space.dim)
+    for i, g in enumerate(space.groups):
+        out[i] = per[g] if per[g] is not None else config.std_shape * space.beta_std[i]
+    return out
+
+
+def refine_steps(space: BodySpace) -> np.ndarray:
+    """(D,) first steps of the pattern search: 0.25 prior std of beta, 0.03 rad for the root,
+    0.05 rad for the other angles, 1 cm for T."""
+    per = {"root": 0.03, "torso": 0.05, "arms": 0.06, "legs": 0.05, "T": 0.01}
+    return np.array([0.25 * space.beta_std[i] if g == "shape" else per[g] for i, g in enumerate(space.groups)])
+
+
+def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = False) -> tuple[list[Stage], int]:
+    """The partitioned, coarse-to-fine schedule for ``config.evaluations``; and the refinement budget.
+
+    Stages get iterations = share of the budget / particles (at least one iteration each).
+    """
+    e = int(config.evaluations)
+    n = max(4, int(config.particles))
+    refine_budget = int(round(e * config.refine_fraction)) if config.refine else 0
+    fine = int(round(e * config.fine_fraction))
+    coarse = max(e - refine_budget - fine, 0)
+    shape = () if fixed_shape else ("shape",)
+    first = space.mask(*shape, "T", "root", "torso")
+    limbs = space.mask("arms", "legs")
+    every = space.mask(*shape, "T", "root", "torso", "arms", "legs")
+
+    def iters(budget):
+        return max(1, int(round(budget / n)))
+
+    stages = [
+        Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0),
+        Stage("limbs", limbs, iters(0.30 * coarse), n, level=0, spread=1.0),
+        Stage("all", every, iters(0.35 * coarse), n, level=0, spread=0.4),
+    ]
+    if fine > 0:
+        stages.append(Stage("fine", every, iters(fine), n, level=1, spread=0.15))
+    return stages, refine_budget
+
+
+def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64) -> Callable[[np.ndarray], np.ndarray]:
+    """``(N, D) -> (N,)``: meshes of the states (in chunks), then their likelihood costs."""
+
+    def costs(xs):
+        xs = np.atleast_2d(np.asarray(xs, dtype=np.float64))
+        out = np.empty(len(xs))
+        for s in range(0, len(xs), chunk):
+            b, p, t = space.split(xs[s:s + chunk])
+            out[s:s + chunk] = likelihood.costs(model.meshes(b, p, t))
+        return out
+
+    return costs
+
+
+def named_joints(model, beta, pose, translation) -> dict:
+    """Joint centres under the DESIGN.md names, ``{name: [x, y, z]}`` meters, world frame."""
+    j = np.asarray(model.joints(beta, pose, translation), dtype=np.float64)
+    names = list(getattr(model, "joint_names", []))
+    if isinstance(j, dict):  # pragma: no cover - alternative model API
+        return {k: np.asarray(v, float).tolist() for k, v in j.items() if k in JOINT_NAMES}
+    if all(n in names for n in JOINT_NAMES):
+        return {n: j[names.index(n)].tolist() for n in JOINT_NAMES}
+    return {str(n): j[i].tolist() for i, n in enumerate(names)}
+
+
+@dataclass
+class FrameFit:
+    """The outcome of :func:`fit_frame`: ``x`` (D,), ``vertices`` (V, 3) float32 at full resolution,
+    ``record`` (the JSON-ready dict, see :func:`fit_frame`)."""
+
+    x: np.ndarray
+    vertices: np.ndarray
+    record: dict = field(default_factory=dict)
+
+
+def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np.random.Generator,
+              config: FitConfig = FitConfig(), beta=None, frame: str = "", stages=None,
+              progress: Callable[[int], None] | None = None) -> FrameFit:
+    """Fit shape and pose to one frame.
+
+    Parameters
+    ----------
+    model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
+    likelihoods : (coarse, fine) likelihood objects; coarse built on the low-res faces at
+        ``config.coarse_scale``, fine on the full faces at scale 1 (one object serves both if
+        given once).
+    init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.
+    rng : np.random.Generator.
+    beta : (B,) or None; if given the shape is fixed to it (``--shared-shape``).
+    stages : list of Stage or None (``default_stages``).
+    progress : callable(evaluations) or None.
+
+    Returns
+    -------
+    FrameFit, whose record holds format_version, frame, betas, pose, translation, joints, cost,
+    precision, recall, evaluations, seconds, history [[evaluations, cost, level], ...] (the
+    convergence curve), init_cost and refine details.
+    """
+    t0 = time.perf_counter()
+    space = body_space(model)
+    if len(likelihoods) == 1:
+        likelihoods = (likelihoods[0], likelihoods[0])
+    coarse_model = model.lowres if getattr(model, "lowres", None) is not None and likelihoods[0] is not likelihoods[1] else model
+    cost_fns = [batch_cost(coarse_model, likelihoods[0], space), batch_cost(model, likelihoods[1], space)]
+    fixed = beta is not None
+    beta0 = np.zeros(space.n_betas) if beta is None else np.asarray(beta, dtype=np.float64).reshape(space.n_betas)
+    x0 = space.join(beta0, init_pose, init_translation)
+    lower, upper = space.lower.copy(), space.upper.copy()
+    if fixed:
+        sm = space.mask("shape")
+        lower[sm] = upper[sm] = beta0
+    std0 = initial_std(space, config)
+    if stages is None:
+        stages, refine_budget = default_stages(space, config, fixed_shape=fixed)
+    else:
+        refine_budget = int(round(config.evaluations * config.refine_fraction)) if config.refine else 0
+    prior_std = np.where(space.mask("shape"), np.concatenate([space.beta_std, np.zeros(space.dim - space.n_betas)]),
+                         np.inf)
+    if fixed:
+        prior_std = np.full(space.dim, np.inf)
+    init_cost = float(cost_fns[1](x0[None])[0])
+    res = importance_search(cost_fns, x0, std0, lower, upper, stages, rng, prior_mean=np.zeros(space.dim),
+                            prior_std=prior_std, survival=config.survival, progress=progress)
+    evaluations = res.evaluations + 1
+    history = [[1, init_cost, 1]] + [[int(e) + 1, float(c), int(lv)] for e, c, lv in res.history]
+    x, cost = res.best, res.cost
+    if res.level != 1:
+        cost = float(cost_fns[1](x[None])[0])
+        evaluations += 1
+        history.append([evaluations, cost, 1])
+    refine_info = {"evaluations": 0, "gain": 0.0, "kept": False, "stopped": "off"}
+    if refine_budget > 0:
+        # the rate the stochastic search was achieving in its last stage, per evaluation
+        last = [h for h in history if h[2] == 1]
+        rate = max((last[0][1] - last[-1][1]) / max(last[-1][0] - last[0][0], 1), 0.0) if len(last) > 1 else 0.0
+        active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
+        steps = refine_steps(space)
+        rr = pattern_search(cost_fns[1], x, cost, steps, lower, upper, refine_budget, active=active,
+                            min_steps=steps / 8.0, min_gain_per_evaluation=rate * 0.5, progress=progress)
+        for e, c in rr.history:
+            history.append([evaluations + e, float(c), 1])
+        evaluations += rr.evaluations
+        kept = rr.cost < cost
+        refine_info = {"evaluations": rr.evaluations, "gain": float(cost - rr.cost), "kept": bool(kept),
+                       "stopped": rr.stopped, "search_rate_per_evaluation": rate}
+        if kept:
+            x, cost = rr.x, rr.cost
+    b, p, t = space.split(x)
+    verts = np.asarray(model.mesh(b, p, t), dtype=np.float32)
+    pr = likelihoods[1].precision_recall(verts)
+    record = {
+        "format_version": FORMAT_VERSION,
+        "frame": frame,
+        "betas": b.tolist(),
+        "pose": p.tolist(),
+        "pose_names": list(space.names[space.n_betas:space.n_betas + space.n_dof]),
+        "translation": t.tolist(),
+        "joints": named_joints(model, b, p, t),
+        "cost": float(cost),
+        "init_cost": init_cost,
+        "precision": float(pr.get("precision", np.nan)),
+        "recall": float(pr.get("recall", np.nan)),
+        "evaluations": int(evaluations),
+        "seconds": float(time.perf_counter() - t0),
+        "shared_shape": bool(fixed),
+        "refine": refine_info,
+        "history": history,
+    }
+    return FrameFit(x=x, vertices=verts, record=record)
