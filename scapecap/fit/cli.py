@@ -1,0 +1,58 @@
+"""``scapecap fit TAKE/``: fit the SCAPE model to every frame's silhouettes (thin CLI over run.py)."""
+
+from __future__ import annotations
+
+import click
+
+from scapecap.fit.frame import FitConfig
+
+
+@click.command("fit")
+@click.argument("take", type=click.Path(file_okay=False, path_type=str))
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output folder (default: TAKE/out).")
+@click.option("--frames", default=None, help="Frames: names, indices 'a,b' or ranges 'i:j[:step]' (default all).")
+@click.option("--views", type=int, default=None, help="Use the first N cameras of the calibration.")
+@click.option("--cameras", default=None, help="Cameras by name, comma-separated.")
+@click.option("--jobs", type=int, default=1, show_default=True, help="Frames fitted in parallel processes.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
+              help="Likelihood evaluations per frame.")
+@click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
+@click.option("--shared-shape", is_flag=True, help="One shape for all frames, then per-frame pose refinement.")
+@click.option("--no-refine", is_flag=True, help="Skip the deterministic refinement after the search.")
+@click.option("--force", is_flag=True, help="Refit frames already fitted.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+              help="SCAPE model file (default: the embedded model).")
+@click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
+              help="Initial poses (default: TAKE/track/cylinders.json).")
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, particles, shared_shape, no_refine, force,
+            model_path, track_path):
+    """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
+
+    Writes out/fit/<frame>.json and .ply, out/overlays/<frame>.jpg, out/convergence.png and
+    out/summary.json, and prints the precision/recall table of SCAPE against the cylinders.
+    """
+    from tqdm import tqdm
+
+    from scapecap.fit.run import fit_take, summary_table
+
+    config = FitConfig(evaluations=evaluations, particles=particles, refine=not no_refine)
+    bar = tqdm(desc="fit", unit="frame", leave=True)
+
+    def on_frame(frame, rec, err):
+        bar.update(1)
+        if err is not None:
+            tqdm.write(f"frame {frame}: failed: {err}")
+
+    res = fit_take(take, out_dir, frames=frames, views=views, cameras=cameras, config=config, seed=seed, jobs=jobs,
+                   shared=shared_shape, force=force, model_path=model_path, track_path=track_path, on_frame=on_frame)
+    bar.close()
+    if res.skipped:
+        click.echo(f"skipped {len(res.skipped)} frame(s) already fitted (use --force to refit)")
+    if res.records:
+        click.echo(summary_table(res.summary))
+    if res.failed:
+        names = ", ".join(sorted(res.failed))
+        click.echo(f"error: {len(res.failed)} frame(s) failed: {names}", err=True)
+        raise SystemExit(1)

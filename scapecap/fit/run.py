@@ -1,0 +1,350 @@
+"""Fit every selected frame of a take: resumable, parallel, with per-frame failure reports.
+
+Outputs (DESIGN.md): ``out/fit/<frame>.json`` and ``.ply``, ``out/overlays/<frame>.jpg``,
+``out/convergence.png`` and ``out/summary.json``. Every file is written atomically; frames whose
+JSON exists are skipped unless ``force``. A frame that fails (e.g. every mask empty) is reported
+in the summary and the others go on.
+
+Randomness: frame f uses ``np.random.default_rng([seed, crc32(f)])``, so a frame's result does
+not depend on which other frames are fitted, nor on ``jobs``.
+"""
+
+from __future__ import annotations
+
+import io
+import multiprocessing as mp
+import time
+import zlib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from scapecap.errors import InputError
+from scapecap.fit.frame import FORMAT_VERSION, FitConfig, body_space, fit_frame
+from scapecap.io.files import atomic_write_bytes, read_json, write_image, write_json
+
+
+def frame_rng(seed: int, frame: str) -> np.random.Generator:
+    """The generator of one frame (independent of the other frames and of the job count)."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(str(frame).encode())])
+
+
+def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """Binary PLY of a mesh (the background helper's exporter when present, else trimesh)."""
+    try:
+        from scapecap.io.exporters import ply_bytes as _ply
+
+        return _ply(vertices, faces)
+    except ImportError:
+        import trimesh
+
+        return trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False).export(
+            file_type="ply")
+
+
+def read_track(path) -> dict:
+    """``track/cylinders.json`` -> {frame: {'pose': (P,), 'translation': (3,), 'precision', 'recall', ...}}.
+
+    Accepts ``frames`` as a list of per-frame dicts (with a ``frame`` key) or a dict keyed by frame.
+    """
+    path = Path(path)
+    doc = read_json(path)
+    frames = doc.get("frames", doc) if isinstance(doc, dict) else doc
+    out = {}
+    items = frames.items() if isinstance(frames, dict) else ((f.get("frame"), f) for f in frames)
+    for name, rec in items:
+        if not isinstance(rec, dict) or name is None or "pose" not in rec:
+            continue
+        out[str(name)] = rec
+    if not out:
+        raise InputError(f"{path}: no per-frame poses found")
+    return out
+
+
+@dataclass
+class TakeFit:
+    """What :func:`fit_take` returns: records of the frames fitted now or earlier, the failures
+    ``{frame: message}``, the skipped frames and the summary dict."""
+
+    records: dict = field(default_factory=dict)
+    failed: dict = field(default_factory=dict)
+    skipped: list = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+
+
+class FrameFitter:
+    """The per-process state: the model and the likelihoods (renderers built once, reused)."""
+
+    def __init__(self, take_dir, views, cameras, model_path, masks_dir=None):
+        from scapecap.io.take import Take
+
+        self.take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
+        if model_path == "toy":  # the test stand-in (scapecap.fit.toy), not a body model
+            from scapecap.fit.toy import ToyModel
+
+            self.model = ToyModel()
+        else:
+            from scapecap.body.model import ScapeModel
+
+            self.model = ScapeModel.load(model_path)
+        self.masks_dir = masks_dir
+        self._liks = None
+
+    def likelihoods(self, masks, config: FitConfig):
+        from scapecap.render.cost import Likelihood
+
+        cams = self.take.cameras
+        if self._liks is None:
+            low = self.model.lowres
+            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale)
+            fine = Likelihood(cams, masks, self.model.faces, 1.0)
+            self._liks = (coarse, fine)
+        else:
+            for lk in self._liks:
+                lk.set_masks(masks)
+        return self._liks
+
+    def fit(self, frame, init, config: FitConfig, seed: int, out_dir, beta=None, progress=None, write=True):
+        """Fit one frame and (``write``) save its JSON, PLY and overlay. Returns the record."""
+        masks = self.take.read_masks(frame, self.masks_dir)
+        have = [m for m in masks if m is not None]
+        if not have:
+            raise InputError(f"frame {frame}: no masks (run subtract-background first)")
+        if not any(np.any(m) for m in have):
+            raise InputError(f"frame {frame}: every mask is empty (no subject in view)")
+        liks = self.likelihoods(masks, config)
+        pose = np.asarray(init["pose"], dtype=np.float64)
+        trans = np.asarray(init.get("translation", np.zeros(3)), dtype=np.float64)
+        if pose.shape != (self.model.n_dof,):
+            raise InputError(f"frame {frame}: the tracked pose has {pose.size} angles; the model needs {self.model.n_dof}")
+        res = fit_frame(self.model, liks, pose, trans, frame_rng(seed, frame), config, beta=beta, frame=frame,
+                        progress=progress)
+        rec = res.record
+        rec["seed"] = int(seed)
+        rec["cameras"] = self.take.camera_names
+        if write:
+            self.write(frame, rec, res.vertices, out_dir)
+        return rec
+
+    def write(self, frame, rec, vertices, out_dir):
+        out_dir = Path(out_dir)
+        atomic_write_bytes(out_dir / "fit" / f"{frame}.ply", ply_bytes(vertices, self.model.faces))
+        try:
+            write_image(out_dir / "overlays" / f"{frame}.jpg", self.overlay(frame, vertices))
+        except Exception as exc:  # noqa: BLE001 - a picture must not fail the fit
+            rec["overlay_error"] = str(exc)
+        write_json(out_dir / "fit" / f"{frame}.json", rec)  # last: its presence marks the frame done
+
+    def overlay(self, frame, vertices):
+        from scapecap.fit.figures import fit_overlay
+
+        fine = self._liks[1]
+        views = list(fine.views)
+        models = fine.render(vertices)
+        observed = [fine.observed.masks[i] for i in views]
+        cams = [self.take.cameras[i] for i in views]
+        frames = []
+        for c in cams:
+            frames.append(self.take.read_frame(c.name, frame) if self.take.has_rgb(c.name) else None)
+        if any(f is None for f in frames):
+            frames = None
+        return fit_overlay(frames, observed, models, cams, names=[c.name for c in cams])
+
+
+# ---------------------------------------------------------------------- process pool plumbing
+_WORKER: FrameFitter | None = None
+
+
+def _init_worker(args):
+    global _WORKER
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _WORKER = FrameFitter(*args)
+
+
+def _work(task, progress=None):
+    frame, init, config, seed, out_dir, beta, write = task
+    try:
+        return frame, _WORKER.fit(frame, init, config, seed, out_dir, beta=beta, write=write, progress=progress), None
+    except InputError as exc:
+        return frame, None, str(exc)
+    except Exception as exc:  # noqa: BLE001 - report and go on with the other frames
+        return frame, None, f"{type(exc).__name__}: {exc}"
+
+
+def _run_tasks(tasks, worker_args, jobs, on_frame, progress=None):
+    """Run (frame, ...) tasks in this process or a spawn pool; calls on_frame(frame, record, error)."""
+    if jobs <= 1 or len(tasks) <= 1:
+        _get_local_worker(worker_args)
+        for t in tasks:
+            on_frame(*_work(t, progress))
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(min(jobs, len(tasks)), initializer=_init_worker, initargs=(worker_args,)) as pool:
+        for r in pool.imap_unordered(_work, tasks):
+            on_frame(*r)
+
+
+def shared_shape(fitter: FrameFitter, records: dict, config: FitConfig, budget: int) -> np.ndarray:
+    """One beta for several frames: start at the mean of their betas, then a pattern search on
+    beta minimizing the mean full-resolution cost over those frames (poses fixed).
+
+    records : {frame: record} of a first per-frame pass. Returns beta (B,).
+    """
+    from scapecap.fit.refine import pattern_search
+    from scapecap.render.cost import Likelihood
+
+    model = fitter.model
+    space = body_space(model)
+    frames = list(records)
+    betas = np.array([records[f]["betas"] for f in frames])
+    poses = np.array([records[f]["pose"] for f in frames])
+    trans = np.array([records[f]["translation"] for f in frames])
+    base = fitter.likelihoods(fitter.take.read_masks(frames[0], fitter.masks_dir), config)[1]
+    liks = [Likelihood(fitter.take.cameras, fitter.take.read_masks(f, fitter.masks_dir), model.faces, 1.0,
+                       renderer=base.renderer) for f in frames]
+
+    def cost(bs):
+        out = np.zeros(len(bs))
+        for k, lk in enumerate(liks):
+            n = len(bs)
+            out += lk.costs(model.meshes(bs, np.repeat(poses[k][None], n, 0), np.repeat(trans[k][None], n, 0)))
+        return out / len(liks)
+
+    b0 = np.median(betas, axis=0)
+    c0 = float(cost(b0[None])[0])
+    std = space.beta_std
+    rr = pattern_search(cost, b0, c0, 0.25 * std, -4 * std, 4 * std, max(budget // max(len(frames), 1), 8),
+                        min_steps=std / 64)
+    return rr.x
+
+
+def _summary(records: dict, failed: dict, track: dict | None, seconds: float) -> dict:
+    frames = sorted(records)
+    rows = []
+    for f in frames:
+        r = records[f]
+        tr = (track or {}).get(f, {})
+        rows.append({"frame": f, "scape_precision": r.get("precision"), "scape_recall": r.get("recall"),
+                     "cylinder_precision": tr.get("precision"), "cylinder_recall": tr.get("recall"),
+                     "cost": r.get("cost"), "evaluations": r.get("evaluations"), "seconds": r.get("seconds")})
+
+    def mean(key):
+        v = [r[key] for r in rows if r.get(key) is not None and np.isfinite(r[key])]
+        return float(np.mean(v)) if v else None
+
+    return {"format_version": FORMAT_VERSION, "frames": rows, "failed": failed,
+            "mean": {k: mean(k) for k in ("scape_precision", "scape_recall", "cylinder_precision",
+                                          "cylinder_recall", "cost", "evaluations", "seconds")},
+            "wall_seconds": seconds}
+
+
+def summary_table(summary: dict) -> str:
+    """The section 6.1 table as text: precision and recall of the cylinder and SCAPE models."""
+    m = summary["mean"]
+    n = len(summary["frames"])
+
+    def pct(v):
+        return "   n/a" if v is None else f"{100 * v:6.2f}%"
+
+    lines = [f"{n} frames        Precision   Recall",
+             f"Cylinder Model   {pct(m['cylinder_precision'])}    {pct(m['cylinder_recall'])}",
+             f"SCAPE Model      {pct(m['scape_precision'])}    {pct(m['scape_recall'])}"]
+    return "\n".join(lines)
+
+
+def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | None = None, cameras: str | None = None,
+             config: FitConfig = FitConfig(), seed: int = 0, jobs: int = 1, shared: bool = False, force: bool = False,
+             model_path=None, track_path=None, masks_dir=None,
+             on_frame: Callable[[str, dict | None, str | None], None] | None = None,
+             progress: Callable[[int], None] | None = None) -> TakeFit:
+    """Fit the selected frames of a take (see the module docstring).
+
+    Parameters
+    ----------
+    take_dir : take folder. out_dir : output folder (default ``<take>/out``).
+    frames, views, cameras : selections as the CLI options (``Take.select_frames``).
+    config : FitConfig. seed : int. jobs : worker processes (each builds its own renderer).
+    shared : one shape for all frames (``--shared-shape``).
+    force : refit frames whose JSON exists.
+    on_frame : callable(frame, record or None, error or None) after each frame.
+    progress : callable(evaluations) inside frames (only with jobs == 1).
+    """
+    from scapecap.io.take import Take
+
+    t0 = time.perf_counter()
+    take_dir = Path(take_dir)
+    out_dir = Path(out_dir) if out_dir is not None else take_dir / "out"
+    take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
+    chosen = take.select_frames(frames)
+    track_path = Path(track_path) if track_path is not None else take_dir / "track" / "cylinders.json"
+    if not track_path.is_file():
+        raise InputError(f"{track_path}: no cylinder track (run `scapecap track-cylinders {take_dir}` first)")
+    track = read_track(track_path)
+    worker_args = (str(take_dir), views, cameras, None if model_path is None else str(model_path),
+                   None if masks_dir is None else str(masks_dir))
+    result = TakeFit()
+    todo = []
+    for f in chosen:
+        done = out_dir / "fit" / f"{f}.json"
+        if done.is_file() and not force:
+            result.skipped.append(f)
+            try:
+                result.records[f] = read_json(done)
+            except InputError:
+                todo.append(f)
+                result.skipped.pop()
+            continue
+        if f not in track:
+            result.failed[f] = f"frame {f}: not in {track_path}"
+            continue
+        todo.append(f)
+
+    def done_cb(frame, rec, err):
+        if err is None:
+            result.records[frame] = rec
+        else:
+            result.failed[frame] = err
+        if on_frame is not None:
+            on_frame(frame, rec, err)
+
+    beta = None
+    if shared and todo:
+        # pass 1: a few frames spread over the take, each with its own shape
+        k = min(4, len(todo))
+        picks = [todo[int(round(i))] for i in np.linspace(0, len(todo) - 1, k)]
+        first = {}
+        _run_tasks([(f, track[f], config, seed, out_dir, None, False) for f in picks], worker_args, jobs,
+                   lambda f, r, e: first.__setitem__(f, r) if e is None else None)
+        if not first:
+            raise InputError(f"{take_dir}: --shared-shape: no frame could be fitted to estimate the shape")
+        fitter = _get_local_worker(worker_args)
+        beta = shared_shape(fitter, first, config, config.evaluations)
+        result.summary["shared_beta"] = beta.tolist()
+    tasks = [(f, track[f], config, seed, out_dir, beta, True) for f in todo]
+    _run_tasks(tasks, worker_args, jobs, done_cb, progress if jobs <= 1 else None)
+    # figures and summary over everything fitted (now or earlier)
+    from scapecap.fit.figures import convergence_plot
+
+    curves = {f: [(h[0], h[1]) for h in r.get("history", []) if len(h) >= 2 and h[2] == 1] or
+              [(h[0], h[1]) for h in r.get("history", [])] for f, r in sorted(result.records.items())}
+    write_image(out_dir / "convergence.png", convergence_plot(curves))
+    summ = _summary(result.records, result.failed, track, time.perf_counter() - t0)
+    summ.update({k: v for k, v in result.summary.items()})
+    summ["config"] = asdict(config)
+    summ["seed"] = seed
+    summ["skipped"] = result.skipped
+    result.summary = summ
+    write_json(out_dir / "summary.json", summ)
+    return result
+
+
+def _get_local_worker(worker_args) -> FrameFitter:
+    global _WORKER
+    if _WORKER is None or getattr(_WORKER, "_args", None) != worker_args:
+        _WORKER = FrameFitter(*worker_args)
+        _WORKER._args = worker_args
+    return _WORKER
