@@ -1,0 +1,37 @@
+"""``scapecap measure OUT/ --tpose``: anthropometric measurements of the fitted shapes."""
+
+from __future__ import annotations
+
+import click
+
+from scapecap.measure.anthropometry import DEFAULT_DENSITY
+
+
+@click.command("measure")
+@click.argument("out", type=click.Path(file_okay=False, exists=True))
+@click.option("--tpose/--no-tpose", default=True, show_default=True,
+              help="Measure each frame's shape placed in a T-pose (the only mode so far).")
+@click.option("--density", type=float, default=DEFAULT_DENSITY, show_default=True, help="Body density, kg/m^3.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+              help="SCAPE model file (default: the embedded model).")
+def command(out, tpose, density, model_path):
+    """Height, arm span, leg length, shoulder breadth, chest/waist/hip circumferences, volume and
+    mass of every fitted frame in OUT (out/fit/*.json); mean and std over frames.
+
+    Writes OUT/measurements.json and .csv, OUT/tpose.ply and OUT/shape_deviation.ply.
+    """
+    from scapecap.errors import InputError
+    from scapecap.measure.run import measure_out, measurements_table
+
+    if not tpose:
+        raise InputError("--no-tpose: measuring in the fitted pose is not supported; use --tpose")
+    if model_path == "toy":
+        from scapecap.fit.toy import ToyModel
+
+        model = ToyModel()
+    else:
+        from scapecap.body.model import ScapeModel
+
+        model = ScapeModel.load(model_path)
+    doc = measure_out(out, model, density)
+    click.echo(measurements_table(doc))
