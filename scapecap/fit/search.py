@@ -131,7 +131,7 @@ def _log_prior(x: np.ndarray, prior_mean, prior_std) -> np.ndarray:
 
 def importance_search(cost_fns: Sequence[BatchCost], x0, std0, lower, upper, stages: Sequence[Stage],
                       rng: np.random.Generator, prior_mean=None, prior_std=None, survival: float = 0.5,
-                      kernel: float = 0.9, shrink: float = 0.85, min_std=None, mean_fraction: float = 0.4,
+                      kernel: float = 0.9, shrink: float = 0.93, min_std=None, mean_fraction: float = 0.4,
                       importance_correction: bool = False,
                       progress: Callable[[int], None] | None = None) -> SearchResult:
     """Minimize a batch cost by annealed iterated importance sampling (see the module docstring).

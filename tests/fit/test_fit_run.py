@@ -1,0 +1,85 @@
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import make_toy_take
+from scapecap.fit.cli import command
+from scapecap.fit import run as fit_run
+
+ARGS = ["--model", "toy", "--evaluations", "100", "--particles", "20"]
+
+
+def invoke(*args):
+    return CliRunner().invoke(command, [str(a) for a in args] + ARGS)
+
+
+def test_fit_outputs_skip_force(toy_take):
+    r = invoke(toy_take)
+    assert r.exit_code == 0, r.output
+    out = toy_take / "out"
+    for f in ("000000", "000001"):
+        rec = json.loads((out / "fit" / f"{f}.json").read_text())
+        assert rec["format_version"] == 1 and rec["frame"] == f
+        assert (out / "fit" / f"{f}.ply").stat().st_size > 1000
+        assert (out / "overlays" / f"{f}.jpg").is_file()
+    assert (out / "convergence.png").is_file()
+    summ = json.loads((out / "summary.json").read_text())
+    assert len(summ["frames"]) == 2 and summ["mean"]["cylinder_recall"] == pytest.approx(0.7)
+    assert "Cylinder Model" in r.output and "SCAPE Model" in r.output
+    assert not list(out.rglob("*.tmp"))
+    mtime = (out / "fit" / "000000.json").stat().st_mtime_ns
+    r2 = invoke(toy_take)
+    assert r2.exit_code == 0 and "skipped 2" in r2.output
+    assert (out / "fit" / "000000.json").stat().st_mtime_ns == mtime
+    r3 = invoke(toy_take, "--force", "--frames", "0")
+    assert r3.exit_code == 0
+    assert (out / "fit" / "000000.json").stat().st_mtime_ns != mtime
+
+
+def test_failed_frame_reported_others_go_on(tmp_path):
+    take = make_toy_take(tmp_path / "t", n_frames=3, empty=("000001",))
+    r = invoke(take)
+    assert r.exit_code == 1
+    assert "000001" in r.output and "every mask is empty" in r.output
+    assert (take / "out" / "fit" / "000000.json").is_file() and (take / "out" / "fit" / "000002.json").is_file()
+    assert not (take / "out" / "fit" / "000001.json").exists()
+    summ = json.loads((take / "out" / "summary.json").read_text())
+    assert "000001" in summ["failed"]
+
+
+def test_missing_track_is_an_input_error(tmp_path):
+    take = make_toy_take(tmp_path / "t", n_frames=1)
+    (take / "track" / "cylinders.json").unlink()
+    r = invoke(take)
+    assert r.exit_code != 0 and "track-cylinders" in str(r.exception) + r.output
+
+
+def test_interrupt_leaves_no_partial_json(toy_take, monkeypatch):
+    def boom(path, img):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fit_run, "write_image", boom)
+    with pytest.raises(KeyboardInterrupt):
+        fit_run.fit_take(toy_take, config=fit_run.FitConfig(evaluations=60, particles=10), model_path="toy",
+                         frames="0")
+    assert not (toy_take / "out" / "fit" / "000000.json").exists()
+    assert not list((toy_take / "out").rglob("*.tmp"))
+
+
+def test_same_seed_same_result_and_jobs(tmp_path):
+    take = make_toy_take(tmp_path / "t", n_frames=2)
+    cfg = fit_run.FitConfig(evaluations=80, particles=16)
+    a = fit_run.fit_take(take, tmp_path / "a", config=cfg, model_path="toy", seed=4)
+    b = fit_run.fit_take(take, tmp_path / "b", config=cfg, model_path="toy", seed=4, jobs=2)
+    for f in ("000000", "000001"):
+        assert a.records[f]["pose"] == b.records[f]["pose"]
+        assert a.records[f]["cost"] == b.records[f]["cost"]
+
+
+def test_shared_shape(tmp_path):
+    take = make_toy_take(tmp_path / "t", n_frames=2)
+    cfg = fit_run.FitConfig(evaluations=80, particles=16)
+    res = fit_run.fit_take(take, config=cfg, model_path="toy", shared=True)
+    b0, b1 = res.records["000000"]["betas"], res.records["000001"]["betas"]
+    assert b0 == b1 == res.summary["shared_beta"]
