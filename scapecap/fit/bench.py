@@ -1,0 +1,110 @@
+"""Benchmark of the fit (``make bench``): accuracy and speed on a synthesized take.
+
+A take of a held-out MakeHuman subject (4 cameras, 640x480, noise and shadows) is synthesized
+into ``bench-out/fit/take`` (once; reused), its masks computed by ``subtract-background``, the
+initial poses by ``track-cylinders`` (or, when that stage is not available, the true poses
+perturbed by 0.1 rad / 3 cm, marked in the row names), then ``fit`` at the default budget,
+``measure`` and the evaluation against ``truth/`` (:mod:`scapecap.fit.evaluate`).
+
+Rows: height and arm span error (mean over frames) and std over frames, silhouette precision
+and recall, mean surface distance, joint error, seconds per frame (wall time of the fit divided
+by the frames, ``--jobs 2`` on 2 cores).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+BENCH_DIR = Path("bench-out") / "fit"
+
+
+def _invoke(module: str, args: list[str]) -> None:
+    import importlib
+
+    cmd = importlib.import_module(module).command
+    try:
+        cmd.main(args=[str(a) for a in args], standalone_mode=False)
+    except SystemExit as exc:  # commands exit non-zero on per-frame failures
+        if exc.code not in (0, None):
+            raise RuntimeError(f"{module} {' '.join(map(str, args))}: exit {exc.code}") from None
+
+
+def perturbed_track(take: Path, rng: np.random.Generator, angle: float = 0.1, shift: float = 0.03) -> Path:
+    """``track/cylinders.json`` from the truth poses plus noise (only when no tracker is available)."""
+    from scapecap.io.files import read_json, write_json
+
+    subject = read_json(take / "truth" / "subject.json")
+    frames = []
+    for f in subject["frames"]:
+        p = np.asarray(f["pose"], float)
+        t = np.asarray(f["translation"], float)
+        frames.append({"frame": f["frame"], "pose": (p + rng.normal(0, angle, p.shape)).tolist(),
+                       "translation": (t + rng.normal(0, shift, 3)).tolist()})
+    path = take / "track" / "cylinders.json"
+    write_json(path, {"format_version": 1, "source": "truth + noise (bench stand-in)", "frames": frames})
+    return path
+
+
+def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tuple[Path, str]:
+    """The bench take with masks and a track; returns (take, how the track was made)."""
+    take = root / "take"
+    if not (take / "truth" / "subject.json").is_file():
+        _invoke("scapecap.synth.cli", [take, "--cameras", 4, "--frames", frames, "--motion", "walk", "--seed", seed,
+                                       "--boards", 0, "--force"])
+    if not (take / "masks").is_dir():
+        _invoke("scapecap.background.cli", [take, "--jobs", 2])
+    track = "cylinders"
+    if not (take / "track" / "cylinders.json").is_file():
+        try:
+            _invoke("scapecap.track.cli", [take])
+        except (ImportError, AttributeError, RuntimeError):
+            perturbed_track(take, np.random.default_rng(seed))
+            track = "truth+noise"
+    return take, track
+
+
+def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: Path = BENCH_DIR) -> list[dict]:
+    """Run the fit benchmark; rows (name, value, unit, target)."""
+    from scapecap.fit.evaluate import evaluate_take
+    from scapecap.fit.frame import FitConfig
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    root = Path(root)
+    take, track = prepare_take(root, frames)
+    out = root / "out"
+    ev = FitConfig.evaluations if evaluations is None else int(evaluations)
+    t0 = time.perf_counter()
+    _invoke("scapecap.fit.cli", [take, "-o", out, "--views", 4, "--jobs", jobs, "--evaluations", ev, "--force"])
+    wall = time.perf_counter() - t0
+    _invoke("scapecap.measure.cli", [out])
+    e = evaluate_take(take, out)
+    n = max(len(e["frames"]), 1)
+    tag = "" if track == "cylinders" else f" (init: {track})"
+    rows = []
+    for key, label in (("height", "height"), ("arm_span", "arm span")):
+        if key in e:
+            rows.append({"name": f"fit: {label} error, mean over frames{tag}", "value": round(e[key]["error_mm"], 1),
+                         "unit": "mm", "target": "|x| <= 5"})
+            rows.append({"name": f"fit: {label} std over frames", "value": round(e[key]["std_mm"], 1), "unit": "mm",
+                         "target": "<= 10"})
+    m = e["mean"]
+    rows += [
+        {"name": "fit: silhouette precision", "value": round(100 * m["precision"], 2), "unit": "%", "target": ">= 95"},
+        {"name": "fit: silhouette recall", "value": round(100 * m["recall"], 2), "unit": "%", "target": ">= 95"},
+        {"name": "fit: mean surface distance to the true mesh", "value": round(m["surface_mm"] or float("nan"), 1),
+         "unit": "mm", "target": "<= 10"},
+        {"name": "fit: mean joint error", "value": round(m["joint_mm"] or float("nan"), 1), "unit": "mm",
+         "target": "-"},
+        {"name": f"fit: seconds per frame ({ev} evaluations, --jobs {jobs})", "value": round(wall / n, 2),
+         "unit": "s", "target": "<= 10"},
+    ]
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for r in bench():
+        print(f"{r['name']:60s} {r['value']:>10} {r['unit']:4s} target {r['target']}")
