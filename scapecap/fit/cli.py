@@ -19,6 +19,8 @@ from scapecap.fit.frame import FitConfig
 @click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
               help="Likelihood evaluations per frame.")
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
+@click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=None,
+              help="Weight a of the model-outside-silhouette term of eq. 5 (default: the likelihood's).")
 @click.option("--shared-shape", is_flag=True, help="One shape for all frames, then per-frame pose refinement.")
 @click.option("--no-refine", is_flag=True, help="Skip the deterministic refinement after the search.")
 @click.option("--force", is_flag=True, help="Refit frames already fitted.")
@@ -26,7 +28,7 @@ from scapecap.fit.frame import FitConfig
               help="SCAPE model file (default: the embedded model).")
 @click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
               help="Initial poses (default: TAKE/track/cylinders.json).")
-def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, particles, shared_shape, no_refine, force,
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, particles, a, shared_shape, no_refine, force,
             model_path, track_path):
     """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
 
@@ -37,7 +39,7 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, part
 
     from scapecap.fit.run import fit_take, summary_table
 
-    config = FitConfig(evaluations=evaluations, particles=particles, refine=not no_refine)
+    config = FitConfig(evaluations=evaluations, particles=particles, refine=not no_refine, a=a)
     bar = tqdm(desc="fit", unit="frame", leave=True)
 
     def on_frame(frame, rec, err):

@@ -116,6 +116,7 @@ class FitConfig:
     survival : effective-sample-size fraction for the annealing temperature.
     std_shape : first importance std of beta, in prior stds. std_root, std_torso, std_limbs :
         of the angles, radians. std_translation : meters.
+    a : weight of the model-outside-silhouette term of eq. 5 (None: the likelihood's default).
     """
 
     evaluations: int = 1500
@@ -130,6 +131,7 @@ class FitConfig:
     std_torso: float = 0.1
     std_limbs: float = 0.2
     std_translation: float = 0.04
+    a: float | None = None
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:

@@ -98,8 +98,9 @@ class FrameFitter:
         cams = self.take.cameras
         if self._liks is None:
             low = self.model.lowres
-            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale)
-            fine = Likelihood(cams, masks, self.model.faces, 1.0)
+            kw = {} if config.a is None else {"a": config.a}
+            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale, **kw)
+            fine = Likelihood(cams, masks, self.model.faces, 1.0, **kw)
             self._liks = (coarse, fine)
         else:
             for lk in self._liks:
@@ -205,7 +206,7 @@ def shared_shape(fitter: FrameFitter, records: dict, config: FitConfig, budget: 
     trans = np.array([records[f]["translation"] for f in frames])
     base = fitter.likelihoods(fitter.take.read_masks(frames[0], fitter.masks_dir), config)[1]
     liks = [Likelihood(fitter.take.cameras, fitter.take.read_masks(f, fitter.masks_dir), model.faces, 1.0,
-                       renderer=base.renderer) for f in frames]
+                       a=base.a, renderer=base.renderer) for f in frames]
 
     def cost(bs):
         out = np.zeros(len(bs))
