@@ -59,7 +59,7 @@ class BodySpace:
     """Layout of the state vector ``s = (beta, pose, T)`` of one model.
 
     n_betas, n_dof : int. beta_std : (B,) prior std. lower, upper : (D,) box of s (joint limits;
-    beta within +-4 std; T unbounded). groups : (D,) str, the partition of each dimension
+    beta within +-6 std; T unbounded). groups : (D,) str, the partition of each dimension
     ('shape', 'root', 'torso', 'arms', 'legs', 'T'). names : (D,) str.
     """
 
@@ -90,7 +90,7 @@ class BodySpace:
         return np.isin(np.asarray(self.groups), groups)
 
 
-def body_space(model, beta_bound: float = 4.0) -> BodySpace:
+def body_space(model, beta_bound: float = 6.0) -> BodySpace:
     """The :class:`BodySpace` of a model (see the module docstring for what it needs)."""
     nb, nd = int(model.n_betas), int(model.n_dof)
     std = np.asarray(model.beta_std, dtype=np.float64).reshape(nb)
@@ -117,6 +117,9 @@ class FitConfig:
     std_shape : first importance std of beta, in prior stds. std_root, std_torso, std_limbs :
         of the angles, radians. std_translation : meters.
     a : weight of the model-outside-silhouette term of eq. 5 (None: the likelihood's default).
+    shape_grid, shape_grid_extent : before the search, a shape_grid x shape_grid grid over the
+        height and volume directions of the shape space (+- extent stds, tracked pose), at the
+        coarse level (0 or 1: off).
     """
 
     evaluations: int = 1500
@@ -132,6 +135,8 @@ class FitConfig:
     std_limbs: float = 0.2
     std_translation: float = 0.04
     a: float | None = None
+    shape_grid: int = 7
+    shape_grid_extent: float = 3.0
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -179,14 +184,94 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
     return stages, refine_budget
 
 
-def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64) -> Callable[[np.ndarray], np.ndarray]:
-    """``(N, D) -> (N,)``: meshes of the states (in chunks), then their likelihood costs."""
+def shape_directions(model) -> np.ndarray:
+    """(2, B) unit directions in whitened shape space (beta / beta_std) that change the rest
+    body's height and its volume fastest (the second made orthogonal to the first).
+
+    The rest mesh is affine in beta, so finite differences of 1 std are exact up to the
+    max/min in the height. Used to start the search near the subject's size
+    (:func:`shape_grid_search`).
+    """
+    nb = int(model.n_betas)
+    std = np.asarray(model.beta_std, dtype=np.float64)
+    tpose = getattr(model, "tpose", None)
+    if tpose is None:
+        return np.zeros((0, nb))
+    faces = np.asarray(model.faces)
+
+    def feats(beta):
+        v = np.asarray(tpose(beta), dtype=np.float64)
+        a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+        vol = abs(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0
+        return np.array([v[:, 2].max() - v[:, 2].min(), vol])
+
+    f0 = feats(np.zeros(nb))
+    g = np.stack([feats(np.eye(nb)[k] * std[k]) - f0 for k in range(nb)], axis=1)  # (2, B) per std
+    d1 = g[0] / max(np.linalg.norm(g[0]), 1e-12)
+    d2 = g[1] - (g[1] @ d1) * d1
+    d2 = d2 / max(np.linalg.norm(d2), 1e-12)
+    return np.stack([d1, d2])
+
+
+def shape_grid_search(cost_fn, space: "BodySpace", x0: np.ndarray, directions: np.ndarray,
+                      extent: float = 3.0, steps: int = 7) -> tuple[np.ndarray, float, int]:
+    """Best state on a grid of shapes ``beta = beta_std * sum_k s_k d_k``, s_k in [-extent, extent],
+    the rest of the state as ``x0``. Returns (x, cost, evaluations)."""
+    if len(directions) == 0:
+        c = float(cost_fn(x0[None])[0])
+        return x0, c, 1
+    axes = [np.linspace(-extent, extent, steps)] * len(directions)
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(directions))
+    xs = np.repeat(x0[None], len(grid), axis=0)
+    xs[:, :space.n_betas] = (grid @ directions) * space.beta_std
+    xs = np.clip(xs, space.lower, space.upper)
+    c = np.asarray(cost_fn(xs), dtype=np.float64)
+    i = int(np.argmin(c))
+    return xs[i], float(c[i]), len(xs)
+
+
+def lowres_beta_map(model) -> np.ndarray | None:
+    """(B_low, B) matrix taking full-model shape coefficients to the low-resolution model's.
+
+    The two models' shape spaces are learned separately, so their coefficients need not agree
+    (order, sign, scale). Both rest meshes are affine in beta (``tpose``), so the map is the
+    least-squares fit of the low model's rest-mesh basis to the full one's at the kept vertices
+    (``lowres.vertex_map``). None when the model has no low-resolution model or no vertex map
+    (then the coefficients are used as they are).
+    """
+    low = getattr(model, "lowres", None)
+    keep = getattr(low, "vertex_map", None)
+    if low is None or keep is None or not hasattr(model, "tpose") or not hasattr(low, "tpose"):
+        return None
+    cached = getattr(model, "_fit_lowres_beta_map", None)
+    if cached is not None:
+        return cached
+    nb, nl = int(model.n_betas), int(low.n_betas)
+    f0 = np.asarray(model.tpose(np.zeros(nb)), np.float64)[keep]
+    l0 = np.asarray(low.tpose(np.zeros(nl)), np.float64)
+    F = np.stack([(np.asarray(model.tpose(np.eye(nb)[k]), np.float64)[keep] - f0).ravel() for k in range(nb)], 1)
+    L = np.stack([(np.asarray(low.tpose(np.eye(nl)[k]), np.float64) - l0).ravel() for k in range(nl)], 1)
+    M, *_ = np.linalg.lstsq(L, F, rcond=None)
+    try:
+        model._fit_lowres_beta_map = M
+    except AttributeError:  # pragma: no cover - frozen objects
+        pass
+    return M
+
+
+def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64, beta_map=None) -> Callable[[np.ndarray], np.ndarray]:
+    """``(N, D) -> (N,)``: meshes of the states (in chunks), then their likelihood costs.
+
+    beta_map : (B_model, B) or None, applied to the state's beta first (``lowres_beta_map``).
+    """
 
     def costs(xs):
         xs = np.atleast_2d(np.asarray(xs, dtype=np.float64))
         out = np.empty(len(xs))
         for s in range(0, len(xs), chunk):
             b, p, t = space.split(xs[s:s + chunk])
+            if beta_map is not None:
+                b = b @ beta_map.T
             out[s:s + chunk] = likelihood.costs(model.meshes(b, p, t))
         return out
 
@@ -242,7 +327,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     if len(likelihoods) == 1:
         likelihoods = (likelihoods[0], likelihoods[0])
     coarse_model = model.lowres if getattr(model, "lowres", None) is not None and likelihoods[0] is not likelihoods[1] else model
-    cost_fns = [batch_cost(coarse_model, likelihoods[0], space), batch_cost(model, likelihoods[1], space)]
+    bmap = lowres_beta_map(model) if coarse_model is not model else None
+    cost_fns = [batch_cost(coarse_model, likelihoods[0], space, beta_map=bmap), batch_cost(model, likelihoods[1], space)]
     fixed = beta is not None
     beta0 = np.zeros(space.n_betas) if beta is None else np.asarray(beta, dtype=np.float64).reshape(space.n_betas)
     x0 = space.join(beta0, init_pose, init_translation)
@@ -260,10 +346,15 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     if fixed:
         prior_std = np.full(space.dim, np.inf)
     init_cost = float(cost_fns[1](x0[None])[0])
+    extra = 1
+    if not fixed and config.shape_grid > 1:
+        x0, _, n = shape_grid_search(cost_fns[0], space, x0, shape_directions(model), config.shape_grid_extent,
+                                     config.shape_grid)
+        extra += n
     res = importance_search(cost_fns, x0, std0, lower, upper, stages, rng, prior_mean=np.zeros(space.dim),
                             prior_std=prior_std, survival=config.survival, progress=progress)
-    evaluations = res.evaluations + 1
-    history = [[1, init_cost, 1]] + [[int(e) + 1, float(c), int(lv)] for e, c, lv in res.history]
+    evaluations = res.evaluations + extra
+    history = [[1, init_cost, 1]] + [[int(e) + extra, float(c), int(lv)] for e, c, lv in res.history]
     x, cost = res.best, res.cost
     if res.level != 1:
         cost = float(cost_fns[1](x[None])[0])
