@@ -4,13 +4,18 @@ The state vector is ``s = concat(beta (B,), pose (P,), T (3,))`` (:class:`BodySp
 search (:func:`scapecap.fit.search.importance_search`) starts from a Gaussian at the tracked
 pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stages`):
 
-1. ``shape+torso``: beta, T, root and torso/head angles, on the low-resolution mesh and image;
-2. ``limbs``: arm and leg angles, low resolution;
-3. ``all``: everything, low resolution, narrower;
-4. ``fine``: everything at full resolution, narrow;
+0. a grid over the shape space's height and volume directions (tracked pose), coarse level;
+1. ``shape+torso``: beta, T, root and torso/head angles, on the low-resolution mesh and image
+   (level 0: the decimated mesh, images at ``coarse_scale``);
+2. ``limb0..3``: each arm and leg in its own partition, level 0;
+3. ``all``: everything, level 0, narrower;
+4. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
 
-then the deterministic pattern search (:mod:`scapecap.fit.refine`) at full resolution, which is
-kept only while it lowers the cost faster per evaluation than the last stochastic stage did.
+then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1, which goes on
+only while it lowers the cost faster per evaluation than the last stochastic stage did, and
+last the full-resolution mesh (level 2) scores the result (optionally a short polish there).
+The full mesh costs about 8x the decimated one to render on a CPU (triangle-bound), so the
+full budget at the full mesh would take several times the 10 s per frame target.
 
 The prior p(s) is the box of the joint limits and a Gaussian N(0, beta_std^2) on beta.
 
@@ -120,6 +125,12 @@ class FitConfig:
     shape_grid, shape_grid_extent : before the search, a shape_grid x shape_grid grid over the
         height and volume directions of the shape space (+- extent stds, tracked pose), at the
         coarse level (0 or 1: off).
+    refine_min_rate : the refinement stops when a sweep gains less per evaluation than this
+        fraction of the last stochastic stage's gain per evaluation.
+    full_refine : evaluations of a last pattern search with the full-resolution mesh (0: off;
+        the result is always scored at full resolution).
+    limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
+        limbs at once.
     """
 
     evaluations: int = 1500
@@ -136,6 +147,9 @@ class FitConfig:
     std_translation: float = 0.04
     a: float | None = None
     shape_grid: int = 7
+    refine_min_rate: float = 0.5
+    full_refine: int = 0
+    limb_partitions: bool = True
     shape_grid_extent: float = 3.0
 
 
@@ -174,11 +188,20 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
     def iters(budget):
         return max(1, int(round(budget / n)))
 
-    stages = [
-        Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0),
-        Stage("limbs", limbs, iters(0.30 * coarse), n, level=0, spread=1.0),
-        Stage("all", every, iters(0.35 * coarse), n, level=0, spread=0.4),
-    ]
+    stages = [Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0)]
+    if config.limb_partitions:
+        names = np.asarray(space.names)
+        sides = [limbs & np.char.startswith(names.astype(str), f"{side}_") for side in ("l", "r")]
+        parts = [sides[i] & space.mask(g) for g in ("arms", "legs") for i in range(2)]
+        parts = [p for p in parts if p.any()]
+        rest = limbs & ~np.any(parts, axis=0) if parts else limbs
+        if rest.any():
+            parts.append(rest)
+        for k, p in enumerate(parts):
+            stages.append(Stage(f"limb{k}", p, iters(0.30 * coarse / len(parts)), n, level=0, spread=1.0))
+    else:
+        stages.append(Stage("limbs", limbs, iters(0.30 * coarse), n, level=0, spread=1.0))
+    stages.append(Stage("all", every, iters(0.35 * coarse), n, level=0, spread=0.4))
     if fine > 0:
         stages.append(Stage("fine", every, iters(fine), n, level=1, spread=0.15))
     return stages, refine_budget
@@ -307,9 +330,10 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     Parameters
     ----------
     model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
-    likelihoods : (coarse, fine) likelihood objects; coarse built on the low-res faces at
-        ``config.coarse_scale``, fine on the full faces at scale 1 (one object serves both if
-        given once).
+    likelihoods : (coarse, medium, fine) likelihood objects: coarse on the low-res faces at
+        ``config.coarse_scale``, medium on the low-res faces at scale 1, fine on the full faces
+        at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
+        serves all levels (and the full model is used everywhere).
     init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.
     rng : np.random.Generator.
     beta : (B,) or None; if given the shape is fixed to it (``--shared-shape``).
@@ -324,11 +348,22 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     """
     t0 = time.perf_counter()
     space = body_space(model)
-    if len(likelihoods) == 1:
-        likelihoods = (likelihoods[0], likelihoods[0])
-    coarse_model = model.lowres if getattr(model, "lowres", None) is not None and likelihoods[0] is not likelihoods[1] else model
-    bmap = lowres_beta_map(model) if coarse_model is not model else None
-    cost_fns = [batch_cost(coarse_model, likelihoods[0], space, beta_map=bmap), batch_cost(model, likelihoods[1], space)]
+    liks = list(likelihoods)
+    if len(liks) == 1:
+        liks = liks * 3
+    elif len(liks) == 2:
+        liks = [liks[0], liks[1], liks[1]]
+    low = getattr(model, "lowres", None)
+    bmap = lowres_beta_map(model) if low is not None else None
+    fns = {}
+
+    def level_cost(k):  # level k: 0 coarse (low mesh), 1 medium (low mesh), 2 fine (full mesh)
+        if k not in fns:
+            use_low = low is not None and k < 2 and liks[k] is not liks[2]
+            fns[k] = batch_cost(low if use_low else model, liks[k], space, beta_map=bmap if use_low else None)
+        return fns[k]
+
+    cost_fns = [level_cost(0), level_cost(1), level_cost(2)]
     fixed = beta is not None
     beta0 = np.zeros(space.n_betas) if beta is None else np.asarray(beta, dtype=np.float64).reshape(space.n_betas)
     x0 = space.join(beta0, init_pose, init_translation)
@@ -345,7 +380,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                          np.inf)
     if fixed:
         prior_std = np.full(space.dim, np.inf)
-    init_cost = float(cost_fns[1](x0[None])[0])
+    init_cost = float(cost_fns[2](x0[None])[0])
     extra = 1
     if not fixed and config.shape_grid > 1:
         x0, _, n = shape_grid_search(cost_fns[0], space, x0, shape_directions(model), config.shape_grid_extent,
@@ -354,7 +389,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     res = importance_search(cost_fns, x0, std0, lower, upper, stages, rng, prior_mean=np.zeros(space.dim),
                             prior_std=prior_std, survival=config.survival, progress=progress)
     evaluations = res.evaluations + extra
-    history = [[1, init_cost, 1]] + [[int(e) + extra, float(c), int(lv)] for e, c, lv in res.history]
+    history = [[1, init_cost, 2]] + [[int(e) + extra, float(c), int(lv)] for e, c, lv in res.history]
     x, cost = res.best, res.cost
     if res.level != 1:
         cost = float(cost_fns[1](x[None])[0])
@@ -368,7 +403,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
         steps = refine_steps(space)
         rr = pattern_search(cost_fns[1], x, cost, steps, lower, upper, refine_budget, active=active,
-                            min_steps=steps / 8.0, min_gain_per_evaluation=rate * 0.5, progress=progress)
+                            min_steps=steps / 8.0, min_gain_per_evaluation=rate * config.refine_min_rate,
+                            progress=progress)
         for e, c in rr.history:
             history.append([evaluations + e, float(c), 1])
         evaluations += rr.evaluations
@@ -377,9 +413,24 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                        "stopped": rr.stopped, "search_rate_per_evaluation": rate}
         if kept:
             x, cost = rr.x, rr.cost
+    search_cost = cost
+    # full resolution at the end: the cost of the result, and an optional short polish
+    cost = float(cost_fns[2](x[None])[0])
+    evaluations += 1
+    history.append([evaluations, cost, 2])
+    if config.full_refine > 0:
+        steps = refine_steps(space) / 4.0
+        active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
+        rr = pattern_search(cost_fns[2], x, cost, steps, lower, upper, int(config.full_refine), active=active,
+                            progress=progress)
+        for e, c in rr.history:
+            history.append([evaluations + e, float(c), 2])
+        evaluations += rr.evaluations
+        if rr.cost < cost:
+            x, cost = rr.x, rr.cost
     b, p, t = space.split(x)
     verts = np.asarray(model.mesh(b, p, t), dtype=np.float32)
-    pr = likelihoods[1].precision_recall(verts)
+    pr = liks[2].precision_recall(verts)
     record = {
         "format_version": FORMAT_VERSION,
         "frame": frame,
@@ -390,6 +441,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         "joints": named_joints(model, b, p, t),
         "cost": float(cost),
         "init_cost": init_cost,
+        "search_cost": float(search_cost),
         "precision": float(pr.get("precision", np.nan)),
         "recall": float(pr.get("recall", np.nan)),
         "evaluations": int(evaluations),

@@ -101,7 +101,11 @@ class FrameFitter:
             kw = {} if config.a is None else {"a": config.a}
             coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale, **kw)
             fine = Likelihood(cams, masks, self.model.faces, 1.0, **kw)
-            self._liks = (coarse, fine)
+            if low is not None:
+                medium = Likelihood(cams, masks, low.faces, 1.0, **kw)
+                self._liks = (coarse, medium, fine)
+            else:
+                self._liks = (coarse, fine)
         else:
             for lk in self._liks:
                 lk.set_masks(masks)
@@ -141,7 +145,7 @@ class FrameFitter:
     def overlay(self, frame, vertices):
         from scapecap.fit.figures import fit_overlay
 
-        fine = self._liks[1]
+        fine = self._liks[-1]
         views = list(fine.views)
         models = fine.render(vertices)
         observed = [fine.observed.masks[i] for i in views]
@@ -204,7 +208,7 @@ def shared_shape(fitter: FrameFitter, records: dict, config: FitConfig, budget: 
     betas = np.array([records[f]["betas"] for f in frames])
     poses = np.array([records[f]["pose"] for f in frames])
     trans = np.array([records[f]["translation"] for f in frames])
-    base = fitter.likelihoods(fitter.take.read_masks(frames[0], fitter.masks_dir), config)[1]
+    base = fitter.likelihoods(fitter.take.read_masks(frames[0], fitter.masks_dir), config)[-1]
     liks = [Likelihood(fitter.take.cameras, fitter.take.read_masks(f, fitter.masks_dir), model.faces, 1.0,
                        a=base.a, renderer=base.renderer) for f in frames]
 
@@ -330,8 +334,7 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
     # figures and summary over everything fitted (now or earlier)
     from scapecap.fit.figures import convergence_plot
 
-    curves = {f: [(h[0], h[1]) for h in r.get("history", []) if len(h) >= 2 and h[2] == 1] or
-              [(h[0], h[1]) for h in r.get("history", [])] for f, r in sorted(result.records.items())}
+    curves = {f: [(h[0], h[1]) for h in r.get("history", [])] for f, r in sorted(result.records.items())}
     write_image(out_dir / "convergence.png", convergence_plot(curves))
     summ = _summary(result.records, result.failed, track, time.perf_counter() - t0)
     summ.update({k: v for k, v in result.summary.items()})

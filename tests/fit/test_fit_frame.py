@@ -50,7 +50,7 @@ def test_fit_improves_cost_from_perturbed_start_and_is_deterministic(setup):
     assert set(["betas", "pose", "translation", "joints", "cost", "precision", "recall", "evaluations",
                 "seconds", "format_version", "frame"]) <= set(rec)
     assert len(rec["joints"]) == 15 and "l_knee" in rec["joints"]
-    costs = [h[1] for h in rec["history"] if h[2] == 1]
+    costs = [h[1] for h in rec["history"] if h[2] == 2]
     assert costs[-1] == pytest.approx(rec["cost"])
     b = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(5), cfg, frame="f")
     np.testing.assert_array_equal(a.x, b.x)
