@@ -186,7 +186,7 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
     every = space.mask(*shape, "T", "root", "torso", "arms", "legs")
 
     def iters(budget):
-        return max(1, int(round(budget / n)))
+        return max(1, int(budget // n))
 
     stages = [Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0)]
     if config.limb_partitions:
@@ -204,6 +204,14 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
     stages.append(Stage("all", every, iters(0.35 * coarse), n, level=0, spread=0.4))
     if fine > 0:
         stages.append(Stage("fine", every, iters(fine), n, level=1, spread=0.15))
+    # rounding: whole iterations to the 'all' stage, the rest to the refinement
+    slack = e - refine_budget - sum(st.evaluations for st in stages)
+    k = [st.name for st in stages].index("all")
+    if slack >= n:
+        stages[k] = replace(stages[k], iterations=stages[k].iterations + slack // n)
+        slack -= (slack // n) * n
+    if config.refine and slack > 0:
+        refine_budget += slack
     return stages, refine_budget
 
 
@@ -372,8 +380,11 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         sm = space.mask("shape")
         lower[sm] = upper[sm] = beta0
     std0 = initial_std(space, config)
+    grid_n = config.shape_grid ** 2 if (not fixed and config.shape_grid > 1) else 0
     if stages is None:
-        stages, refine_budget = default_stages(space, config, fixed_shape=fixed)
+        # the budget covers the grid and the 3 scoring evaluations too
+        budget = max(int(config.evaluations) - grid_n - 3, 4 * config.particles)
+        stages, refine_budget = default_stages(space, replace(config, evaluations=budget), fixed_shape=fixed)
     else:
         refine_budget = int(round(config.evaluations * config.refine_fraction)) if config.refine else 0
     prior_std = np.where(space.mask("shape"), np.concatenate([space.beta_std, np.zeros(space.dim - space.n_betas)]),
@@ -382,7 +393,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         prior_std = np.full(space.dim, np.inf)
     init_cost = float(cost_fns[2](x0[None])[0])
     extra = 1
-    if not fixed and config.shape_grid > 1:
+    if grid_n:
         x0, _, n = shape_grid_search(cost_fns[0], space, x0, shape_directions(model), config.shape_grid_extent,
                                      config.shape_grid)
         extra += n
