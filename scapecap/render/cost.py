@@ -231,12 +231,14 @@ class Likelihood:
     backend : 'auto' | 'gl' | 'cpu', see :class:`SilhouetteRenderer`.
     renderer : SilhouetteRenderer, optional, reuse one (same cameras, faces and scale).
     undistort : bool, see :class:`ObservedSilhouettes`.
+    winding, vertex_index : passed to :class:`SilhouetteRenderer` (a low-resolution sub-mesh:
+        ``faces`` over ``vertex_index``, with ``winding=None``; callers still pass full meshes).
 
     Use :meth:`set_masks` for the next frame (keeps the renderer), :meth:`release` at the end.
     """
 
     def __init__(self, cameras, masks, faces, scale: float = 1.0, a: float = DEFAULT_A, backend: str = "auto",
-                 renderer=None, undistort: bool = True):
+                 renderer=None, undistort: bool = True, winding="auto", vertex_index=None):
         from scapecap.render.silhouette import SilhouetteRenderer
 
         if not 0.0 <= a <= 1.0:
@@ -246,8 +248,10 @@ class Likelihood:
         self.undistort = undistort
         self.observed = ObservedSilhouettes(masks, self._cameras, scale, undistort)
         self._own = renderer is None
-        self.renderer = renderer if renderer is not None else SilhouetteRenderer(self._cameras, faces, scale=scale,
-                                                                                 backend=backend)
+        if renderer is None:
+            renderer = SilhouetteRenderer(self._cameras, faces, scale=scale, backend=backend, winding=winding,
+                                          vertex_index=vertex_index)
+        self.renderer = renderer
         if abs(self.renderer.scale - self.observed.scale) > 1e-12:
             raise ValueError(f"renderer scale {self.renderer.scale} != likelihood scale {scale}")
         self.evaluations = 0
@@ -266,18 +270,31 @@ class Likelihood:
         return self.renderer.render(vertices, views=self.views)
 
     def cost(self, vertices) -> float:
-        """Eq. 5 averaged over active views for one mesh ``vertices (V, 3)``, meters, world frame."""
+        """Eq. 5 averaged over active views for one mesh ``vertices (V, 3)``, meters, world frame.
+
+        Non-finite vertices (a failed mesh rebuild) give ``inf`` without rendering.
+        """
         self.evaluations += 1
-        return self.observed.cost(self.render(vertices), self.a)
+        v = np.asarray(vertices)
+        if not np.isfinite(v).all():
+            return float("inf")
+        return self.observed.cost(self.render(v), self.a)
 
     def costs(self, vertices) -> np.ndarray:
-        """Costs of a batch ``(B, V, 3)`` -> (B,) float64 (one render call, batched readbacks)."""
+        """Costs of a batch ``(B, V, 3)`` -> (B,) float64 (one render call, batched readbacks).
+
+        Meshes with non-finite vertices cost ``inf``.
+        """
         v = np.asarray(vertices)
         if v.ndim != 3:
             raise ValueError(f"vertices must be (B, V, 3); got {v.shape}")
-        masks = self.renderer.render_batch(v, views=self.views)
         self.evaluations += len(v)
-        return np.array([self.observed.cost(m, self.a) for m in masks], dtype=np.float64)
+        out = np.full(len(v), np.inf)
+        ok = np.flatnonzero(np.isfinite(v).all(axis=(1, 2)))
+        if ok.size:
+            masks = self.renderer.render_batch(v[ok], views=self.views)
+            out[ok] = [self.observed.cost(m, self.a) for m in masks]
+        return out
 
     def terms(self, vertices):
         """Per active view (term_h, term_i) of eq. 5, normalized (for diagnostics)."""
@@ -286,6 +303,16 @@ class Likelihood:
     def precision_recall(self, vertices) -> dict:
         """Silhouette precision and recall of one mesh, see :meth:`ObservedSilhouettes.precision_recall`."""
         return self.observed.precision_recall(self.render(vertices))
+
+    def overlap_picture(self, vertices, cols=None) -> np.ndarray:
+        """Fig. 5 (middle row) of one mesh: per active view observed red, model blue, overlap
+        yellow, tiled and labelled with the camera names -> (H', W', 3) uint8 BGR."""
+        from scapecap.render.overlay import overlap_tiles
+
+        models = self.render(vertices)
+        obs = [self.observed.masks[i] for i in self.views]
+        names = [self.observed.cameras[i].name for i in self.views]
+        return overlap_tiles(obs, list(models), names=names, cols=cols)
 
     def release(self) -> None:
         """Release the renderer if this object created it."""

@@ -84,10 +84,14 @@ class SilhouetteRenderer:
         Most hypotheses per readback in :meth:`render_batch`.
     ctx : moderngl.Context, optional
         A context to use instead of the shared one (it is not released by :meth:`release`).
+    vertex_index : (V',) int, optional
+        Render the sub-mesh on these vertices only (``faces`` then index into ``vertex_index``):
+        callers pass full meshes and ``vertices[..., vertex_index, :]`` is drawn (a low-resolution
+        mesh from :func:`scapecap.render.lowres.low_resolution`).
     """
 
     def __init__(self, cameras, faces, scale: float = 1.0, backend: str = "auto", winding="auto",
-                 max_batch: int = MAX_BATCH, ctx=None):
+                 max_batch: int = MAX_BATCH, ctx=None, vertex_index=None):
         if backend not in ("auto", "gl", "cpu"):
             raise ValueError(f"backend must be 'auto', 'gl' or 'cpu'; got {backend!r}")
         if winding not in ("auto", "ccw", "cw", None):
@@ -106,6 +110,17 @@ class SilhouetteRenderer:
             raise ValueError("faces contain negative vertex indices")
         self.faces = np.ascontiguousarray(f, dtype=np.int32)
         self.n_vertices = int(self.faces.max()) + 1 if self.faces.size else 0
+        self.vertex_index = None
+        self._need = self.n_vertices
+        if vertex_index is not None:
+            vi = np.asarray(vertex_index)
+            if vi.ndim != 1 or not np.issubdtype(vi.dtype, np.integer) or (vi.size and vi.min() < 0):
+                raise ValueError(f"vertex_index must be (V',) non-negative integers; got {vi.shape} {vi.dtype}")
+            if self.n_vertices > len(vi):
+                raise ValueError(f"faces use {self.n_vertices} vertices but vertex_index has {len(vi)}")
+            self.vertex_index = vi.astype(np.int64)
+            self.n_vertices = len(vi)
+            self._need = int(vi.max()) + 1 if vi.size else 0
         self._winding = winding
         self.sizes_hw = [(c.height, c.width) for c in self.cameras]
         self.offsets = np.concatenate([[0], np.cumsum([h for h, _ in self.sizes_hw])]).astype(int)
@@ -141,14 +156,17 @@ class SilhouetteRenderer:
         ]
         nv, nf = self.n_vertices, len(self.faces)
         self._vbo = ctx.buffer(reserve=max(1, self.chunk * nv * 12))
-        idx = (self.faces[None] + (np.arange(self.chunk, dtype=np.int32) * nv)[:, None, None]).astype(np.int32)
+        # draw order does not change a silhouette; sorting faces by their smallest vertex index
+        # keeps llvmpipe's vertex cache warm (about 20% faster on the MakeHuman body)
+        f = self.faces[np.lexsort((self.faces.max(1), self.faces.min(1)))]
+        idx = (f[None] + (np.arange(self.chunk, dtype=np.int32) * nv)[:, None, None]).astype(np.int32)
         self._ibo = ctx.buffer(idx.tobytes())
         self._vao = ctx.vertex_array(self._prog, [(self._vbo, "3f", "in_pos")], index_buffer=self._ibo,
                                      index_element_size=4)
         self._rb = ctx.renderbuffer((self.width, self.slot_h * self.chunk), components=1, dtype="f1")
         self._fbo = ctx.framebuffer(color_attachments=[self._rb])
         self._n_index = nf * 3
-        self._front = None  # decided from the first mesh when winding == 'auto'
+        self._exact = None  # readback bytes verified to be 0/1 (see _render_chunk)
         self._moderngl = moderngl
 
     def _cull_setup(self, vertices):
@@ -167,8 +185,8 @@ class SilhouetteRenderer:
         v = np.asarray(vertices)
         want = "(B, V, 3)" if batch else "(V, 3)"
         nd = 3 if batch else 2
-        if v.ndim != nd or v.shape[-1] != 3 or v.shape[-2] < self.n_vertices:
-            raise ValueError(f"vertices must be {want} with V >= {self.n_vertices}; got {v.shape}")
+        if v.ndim != nd or v.shape[-1] != 3 or v.shape[-2] < self._need:
+            raise ValueError(f"vertices must be {want} with V >= {self._need}; got {v.shape}")
         return v
 
     def _views(self, views):
@@ -192,7 +210,7 @@ class SilhouetteRenderer:
         Returns
         -------
         (C, H, W) bool when all views share one size, else a list of (H_c, W_c) bool.
-        The GL result is a view into an internal buffer copy: safe to keep.
+        Read-only (a view of the readback bytes, not reused by later calls: safe to keep).
         """
         v = self._check(vertices, batch=False)
         out = self.render_batch(v[None], views=views)
@@ -204,6 +222,8 @@ class SilhouetteRenderer:
         vertices : (B, V, 3) float, meters, world frame. ``views`` as in :meth:`render`.
         """
         v = self._check(vertices, batch=True)
+        if self.vertex_index is not None:
+            v = v[:, self.vertex_index]
         views = self._views(views)
         if self.backend == "cpu":
             res = []
@@ -213,6 +233,8 @@ class SilhouetteRenderer:
             return np.array(res, dtype=bool) if (self.uniform and len(v)) else res
         parts = [self._render_chunk(v[s : s + self.chunk], views) for s in range(0, len(v), self.chunk)]
         if self.uniform:
+            if len(parts) == 1:
+                return parts[0]
             return np.concatenate(parts, axis=0) if parts else np.zeros((0, len(views)) + self.sizes_hw[0], bool)
         return [m for p in parts for m in p]
 
@@ -251,7 +273,12 @@ class SilhouetteRenderer:
                 self._mvp.write(self._mvps[c])
                 self._vao.render(mgl.TRIANGLES, vertices=self._n_index, first=b * self._n_index)
         data = fbo.read(viewport=(0, 0, self.width, rows), components=1, dtype="f1", alignment=1)
-        img = np.frombuffer(data, dtype=np.uint8).view(bool).reshape(nb, self.slot_h, self.width)
+        img = np.frombuffer(data, dtype=np.uint8)
+        if self._exact is None:  # does the driver store 1/255 as byte 1? (decided on a non-empty image)
+            top = int(img.max(initial=0))
+            if top > 0:
+                self._exact = top == 1
+        img = (img != 0 if self._exact is False else img.view(bool)).reshape(nb, self.slot_h, self.width)
         if self.uniform:
             h, w = self.sizes_hw[0]
             full = img.reshape(nb, len(self.cameras), h, self.width)
