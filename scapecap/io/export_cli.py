@@ -94,9 +94,9 @@ def export(out_dir, fmt: str, model=None, fps: float = 25.0) -> list[Path]:
         recs = read_fit_records(out_dir)
         names = next(iter(recs.values())).get("pose_names") or [f"dof{i}" for i in
                                                                   range(len(next(iter(recs.values()))["pose"]))]
-        header = ["frame", "tx", "ty", "tz"] + list(names)
-        rows = [[f, *r["translation"], *r["pose"]] for f, r in recs.items()]
-        written.append(atomic_write_text(dest / "poses.csv", exporters.csv_text(header, rows)))
+        rows = [{"frame": f, **dict(zip(("tx", "ty", "tz"), r["translation"])), **dict(zip(names, r["pose"]))}
+                for f, r in recs.items()]
+        written.append(atomic_write_text(dest / "poses.csv", exporters.csv_text(rows)))
         return written
     recs = read_fit_records(out_dir)
     model = model if model is not None else load_model()

@@ -7,8 +7,6 @@ by the per-vertex deviation across frames, Fig. 6).
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 
 import numpy as np
@@ -34,26 +32,15 @@ def read_fits(out_dir) -> dict:
 
 
 def csv_text(rows: list[dict], fields=CSV_FIELDS) -> str:
-    """Rows as CSV text (stdlib csv writer)."""
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return buf.getvalue()
+    """Rows as CSV text with the columns ``fields`` in that order (:func:`scapecap.io.exporters.csv_text`)."""
+    from scapecap.io.exporters import csv_text as _csv
 
-
-def coloured_ply_bytes(vertices, faces, colours_rgb) -> bytes:
-    import trimesh
-
-    m = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False)
-    m.visual.vertex_colors = np.concatenate([colours_rgb, np.full((len(colours_rgb), 1), 255, np.uint8)], axis=1)
-    return m.export(file_type="ply")
+    return _csv([{k: r.get(k) for k in fields} for r in rows])
 
 
 def measure_out(out_dir, model, density: float = DEFAULT_DENSITY) -> dict:
     """Measure every fitted frame in ``out_dir`` (see the module docstring); returns the JSON doc."""
-    from scapecap.fit.run import ply_bytes
+    from scapecap.io.exporters import ply_bytes
 
     out_dir = Path(out_dir)
     fits = read_fits(out_dir)
@@ -74,7 +61,7 @@ def measure_out(out_dir, model, density: float = DEFAULT_DENSITY) -> dict:
     atomic_write_bytes(out_dir / "tpose.ply", ply_bytes(v_mean, model.faces))
     dev, dmean, dstd = vertex_deviation(np.stack(meshes))
     atomic_write_bytes(out_dir / "shape_deviation.ply",
-                       coloured_ply_bytes(np.mean(meshes, axis=0), model.faces, deviation_colours(dev, vmax=0.03)))
+                       ply_bytes(np.mean(meshes, axis=0), model.faces, colors=deviation_colours(dev, vmax=0.03)))
     summ = summarize(per_frame)
     doc = {"format_version": FORMAT_VERSION, "density_kg_m3": float(density), "pose": "T-pose",
            "frames": per_frame, "summary": summ, "mean_beta": mean_beta.tolist(),
