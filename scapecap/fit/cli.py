@@ -19,8 +19,8 @@ from scapecap.fit.frame import FitConfig
 @click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
               help="Likelihood evaluations per frame.")
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
-@click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=None,
-              help="Weight a of the model-outside-silhouette term of eq. 5 (default: the likelihood's).")
+@click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
+              help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
 @click.option("--shared-shape", is_flag=True, help="One shape for all frames, then per-frame pose refinement.")
 @click.option("--no-refine", is_flag=True, help="Skip the deterministic refinement after the search.")
 @click.option("--force", is_flag=True, help="Refit frames already fitted.")

@@ -121,7 +121,10 @@ class FitConfig:
     survival : effective-sample-size fraction for the annealing temperature.
     std_shape : first importance std of beta, in prior stds. std_root, std_torso, std_limbs :
         of the angles, radians. std_translation : meters.
-    a : weight of the model-outside-silhouette term of eq. 5 (None: the likelihood's default).
+    a : weight of the model-outside-silhouette term of eq. 5 (None: the likelihood's default,
+        0.75 as the paper, for loose clothing). 0.5 by default: with tight silhouettes (mask IoU
+        0.99 on the synthesized takes) it measured 2-3 % better recall and 1 mm lower surface
+        distance than 0.75, which shrinks the body into the silhouette.
     shape_grid, shape_grid_extent : before the search, a shape_grid x shape_grid grid over the
         height and volume directions of the shape space (+- extent stds, tracked pose), at the
         coarse level (0 or 1: off).
@@ -129,6 +132,8 @@ class FitConfig:
         fraction of the last stochastic stage's gain per evaluation.
     full_refine : evaluations of a last pattern search with the full-resolution mesh (0: off;
         the result is always scored at full resolution).
+    compensated_moves : the refinement also tries turning the pelvis alone
+        (:func:`compensated_directions`).
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once.
     """
@@ -145,10 +150,11 @@ class FitConfig:
     std_torso: float = 0.1
     std_limbs: float = 0.2
     std_translation: float = 0.04
-    a: float | None = None
+    a: float | None = 0.5
     shape_grid: int = 7
     refine_min_rate: float = 0.5
     full_refine: int = 0
+    compensated_moves: bool = True
     limb_partitions: bool = True
     shape_grid_extent: float = 3.0
 
@@ -290,6 +296,56 @@ def lowres_beta_map(model) -> np.ndarray | None:
     return M
 
 
+def compensated_directions(model, space: BodySpace, x: np.ndarray, parts=(0,), arm: float = 0.1) -> np.ndarray:
+    """Moves that turn one part alone: a DOF of ``parts`` plus the rotations of that part's
+    children that keep every other part where it is (least squares).
+
+    A cylinder track often gets the pelvis twist wrong with the torso and hips twisted back to
+    match; no single angle can undo that without making things worse, but "pelvis twist with
+    torso and hips counter-twisted" can. Needs the 15-part skeleton (``scapecap.body.skeleton``)
+    and ``model.rest_joints``; otherwise no directions.
+
+    Returns
+    -------
+    (K, D) float64, one direction per DOF of ``parts`` (state units: radians on the pose dims).
+    """
+    try:
+        from scapecap.body import skeleton as sk
+    except ImportError:  # pragma: no cover
+        return np.zeros((0, space.dim))
+    if space.n_dof != sk.N_POSE or not hasattr(model, "rest_joints"):
+        return np.zeros((0, space.dim))
+    beta, pose, _ = space.split(x)
+    jr = np.asarray(model.rest_joints(beta[None])[0], dtype=np.float64)[: sk.N_PARTS]
+    axes = arm * np.eye(3)
+
+    def markers(q):  # (B, 15, 4, 3): each part's pivot and three points on its axes
+        G, C = sk.forward_kinematics(q, jr)
+        pts = C[..., None, :] + np.einsum("...kij,mj->...kmi", G, axes)
+        return np.concatenate([C[..., None, :], pts], axis=-2)
+
+    eps = 1e-4
+    q = np.repeat(pose[None], sk.N_POSE + 1, axis=0)
+    q[1:] += eps * np.eye(sk.N_POSE)
+    m = markers(q)
+    jac = (m[1:] - m[0]).reshape(sk.N_POSE, sk.N_PARTS, -1) / eps  # (P, parts, 12)
+    dof_part = np.asarray(sk.DOF_PART)
+    out = []
+    for k in parts:
+        children = [c for c in range(sk.N_PARTS) if sk.PART_PARENTS[c] == k]
+        comp = np.flatnonzero(np.isin(dof_part, children))
+        others = [p for p in range(sk.N_PARTS) if p != k]
+        A = jac[comp][:, others].reshape(len(comp), -1).T  # (rows, comp)
+        for r in np.flatnonzero(dof_part == k):
+            b = -jac[r][others].ravel()
+            c, *_ = np.linalg.lstsq(A, b, rcond=None)
+            d = np.zeros(space.dim)
+            d[space.n_betas + r] = 1.0
+            d[space.n_betas + comp] = c
+            out.append(d)
+    return np.array(out).reshape(-1, space.dim)
+
+
 def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64, beta_map=None) -> Callable[[np.ndarray], np.ndarray]:
     """``(N, D) -> (N,)``: meshes of the states (in chunks), then their likelihood costs.
 
@@ -413,9 +469,10 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         rate = max((last[0][1] - last[-1][1]) / max(last[-1][0] - last[0][0], 1), 0.0) if len(last) > 1 else 0.0
         active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
         steps = refine_steps(space)
+        dirs = compensated_directions(model, space, x) if config.compensated_moves else None
         rr = pattern_search(cost_fns[1], x, cost, steps, lower, upper, refine_budget, active=active,
                             min_steps=steps / 8.0, min_gain_per_evaluation=rate * config.refine_min_rate,
-                            progress=progress)
+                            directions=dirs, direction_steps=0.1, progress=progress)
         for e, c in rr.history:
             history.append([evaluations + e, float(c), 1])
         evaluations += rr.evaluations

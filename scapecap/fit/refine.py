@@ -31,7 +31,7 @@ class RefineResult:
 
 def pattern_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, steps, lower, upper,
                    max_evaluations: int, active=None, min_steps=None, grow: float = 1.25,
-                   min_gain_per_evaluation: float = 0.0,
+                   min_gain_per_evaluation: float = 0.0, directions=None, direction_steps=None,
                    progress: Callable[[int], None] | None = None) -> RefineResult:
     """Minimize ``cost_fn`` locally from ``x0`` (whose cost ``cost0`` is known).
 
@@ -47,6 +47,9 @@ def pattern_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float
     grow : float, step factor after a successful move of that dimension.
     min_gain_per_evaluation : float, stop when a sweep lowers the cost by less than this per
         evaluation it spent.
+    directions : (K, D) float or None, extra move directions (e.g. a joint rotation with the
+        compensating rotations of its children), searched like the coordinate axes.
+    direction_steps : (K,) initial steps along them (their floor: 1/16 of it).
     """
     x = np.asarray(x0, dtype=np.float64).copy()
     d = x.size
@@ -54,40 +57,48 @@ def pattern_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float
     lower = np.broadcast_to(np.asarray(lower, dtype=np.float64), (d,))
     upper = np.broadcast_to(np.asarray(upper, dtype=np.float64), (d,))
     active = np.ones(d, bool) if active is None else np.asarray(active, dtype=bool).reshape(d)
-    min_steps = steps / 16.0 if min_steps is None else np.broadcast_to(np.asarray(min_steps, float), (d,))
+    min_steps = steps / 16.0 if min_steps is None else np.broadcast_to(np.asarray(min_steps, float), (d,)).copy()
+    dirs = np.eye(d)[active]
+    st = steps[active].copy()
+    floor = min_steps[active].copy()
+    if directions is not None and len(directions):
+        extra = np.asarray(directions, dtype=np.float64).reshape(-1, d)
+        es = np.broadcast_to(np.asarray(direction_steps, dtype=np.float64), (len(extra),))
+        dirs = np.vstack([dirs, extra])
+        st = np.concatenate([st, es])
+        floor = np.concatenate([floor, es / 16.0])
     f = float(cost0)
     evaluations, history, stopped = 0, [], "budget"
     while True:
-        dims = np.flatnonzero(active & (steps > min_steps))
-        if dims.size == 0:
+        idx = np.flatnonzero(st > floor)
+        if idx.size == 0:
             stopped = "converged"
             break
         left = max_evaluations - evaluations
         if left < 2:
             break
-        if 2 * dims.size + 1 > left:
+        if 2 * idx.size + 1 > left:
             # not enough budget for a full sweep: the largest relative steps first
-            order = np.argsort(-(steps[dims] / np.maximum(min_steps[dims], 1e-300)), kind="stable")
-            dims = dims[order[: (left - 1) // 2]]
-            if dims.size == 0:
+            order = np.argsort(-(st[idx] / np.maximum(floor[idx], 1e-300)), kind="stable")
+            idx = idx[order[: (left - 1) // 2]]
+            if idx.size == 0:
                 break
-        cand = np.repeat(x[None], 2 * dims.size, axis=0)
-        rows = np.arange(dims.size)
-        cand[2 * rows, dims] += steps[dims]
-        cand[2 * rows + 1, dims] -= steps[dims]
+        moves = dirs[idx] * st[idx, None]  # (K, D)
+        cand = np.empty((2 * idx.size, d))
+        cand[0::2] = x + moves
+        cand[1::2] = x - moves
         cand = np.clip(cand, lower, upper)
         c = np.asarray(cost_fn(cand), dtype=np.float64)
         c = np.where(np.isfinite(c), c, np.inf)
         spent = len(cand)
         plus, minus = c[0::2], c[1::2]
         better = np.minimum(plus, minus) < f
-        # combined move along every improving direction
+        # combined move along every improving coordinate direction (axes only: they commute)
         combo = None
-        if better.sum() >= 2:
-            combo = x.copy()
+        axes = better & (idx < int(active.sum()))
+        if axes.sum() >= 2:
             sign = np.where(plus < minus, 1.0, -1.0)
-            combo[dims[better]] += sign[better] * steps[dims[better]]
-            combo = np.clip(combo, lower, upper)
+            combo = np.clip(x + (sign[axes, None] * moves[axes]).sum(axis=0), lower, upper)
             cc = float(np.asarray(cost_fn(combo[None]), dtype=np.float64)[0])
             spent += 1
         evaluations += spent
@@ -99,8 +110,8 @@ def pattern_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float
             x, f = combo, cc
         elif c[i] < f:
             x, f = cand[i].copy(), float(c[i])
-        steps[dims[better]] *= grow
-        steps[dims[~better]] *= 0.5
+        st[idx[better]] *= grow
+        st[idx[~better]] *= 0.5
         history.append((evaluations, f))
         if (f_before - f) / spent < min_gain_per_evaluation:
             stopped = "slow"
