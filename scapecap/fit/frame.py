@@ -11,9 +11,12 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 3. ``all``: everything, level 0, narrower;
 4. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
 
-then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1, which goes on
-only while it lowers the cost faster per evaluation than the last stochastic stage did, and
-last the full-resolution mesh (level 2) scores the result (optionally a short polish there).
+then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
+plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it lowers
+the cost faster per evaluation than the last stochastic stage did, and last the
+full-resolution mesh (level 2) scores the result (optionally a short polish there). The
+low-resolution model's shape coefficients are mapped from the full model's
+(:func:`lowres_beta_map`), since the two shape spaces are learned apart.
 The full mesh costs about 8x the decimated one to render on a CPU (triangle-bound), so the
 full budget at the full mesh would take several times the 10 s per frame target.
 
