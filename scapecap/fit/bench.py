@@ -23,14 +23,19 @@ BENCH_DIR = Path("bench-out") / "fit"
 
 
 def _invoke(module: str, args: list[str]) -> None:
-    import importlib
+    """Run a stage's click command in a fresh process (stages fork worker pools and hold GL
+    contexts: one process per stage keeps them apart)."""
+    import subprocess
+    import sys
 
-    cmd = importlib.import_module(module).command
-    try:
-        cmd.main(args=[str(a) for a in args], standalone_mode=False)
-    except SystemExit as exc:  # commands exit non-zero on per-frame failures
-        if exc.code not in (0, None):
-            raise RuntimeError(f"{module} {' '.join(map(str, args))}: exit {exc.code}") from None
+    code = f"from {module} import command; command()"
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    res = subprocess.run([sys.executable, "-c", code, *[str(a) for a in args]], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if res.returncode != 0:
+        tail = "\n".join(res.stdout.strip().splitlines()[-5:])
+        raise RuntimeError(f"{module} {' '.join(map(str, args))}: exit {res.returncode}: {tail}")
 
 
 def perturbed_track(take: Path, rng: np.random.Generator, angle: float = 0.1, shift: float = 0.03) -> Path:
@@ -61,7 +66,7 @@ def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tup
     if not (take / "track" / "cylinders.json").is_file():
         try:
             _invoke("scapecap.track.cli", [take])
-        except (ImportError, AttributeError, RuntimeError):
+        except RuntimeError:
             perturbed_track(take, np.random.default_rng(seed))
             track = "truth+noise"
     return take, track
