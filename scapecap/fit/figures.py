@@ -55,24 +55,37 @@ def _nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
     return np.arange(np.ceil(lo / step) * step, hi + 0.5 * step, step)
 
 
-def convergence_plot(curves: dict, size_wh=(900, 560), title: str = "cost against likelihood evaluations") -> np.ndarray:
+def convergence_plot(curves: dict, size_wh=(900, 560), title: str = "cost against likelihood evaluations",
+                     log: bool | None = None) -> np.ndarray:
     """Fig. 8-style plot: best cost so far against evaluations, one polyline per frame.
 
     Parameters
     ----------
     curves : {label: (K, 2) array-like of (evaluations, cost)}.
     size_wh : (width, height) pixels.
+    log : bool or None, logarithmic cost axis (None: when the costs span more than a decade).
     """
     w, h = int(size_wh[0]), int(size_wh[1])
     img = np.full((h, w, 3), 255, np.uint8)
     left, right, top, bottom = 80, 150, 40, 50
     pts = [np.asarray(c, float).reshape(-1, 2) for c in curves.values() if len(c)]
+    pts = [p[np.isfinite(p).all(axis=1)] for p in pts]
+    if log is None:
+        allc = np.concatenate([p[:, 1] for p in pts]) if pts else np.ones(1)
+        pos = allc[allc > 0]
+        log = bool(pos.size and pos.max() / pos.min() > 10)
+    if log:
+        pts = [np.stack([p[:, 0], np.log10(np.maximum(p[:, 1], 1e-300))], axis=1) for p in pts]
+        title = title + " (log scale)"
     cv2.putText(img, title, (left, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     if not pts:
         return img
     allp = np.concatenate(pts)
     x0, x1 = 0.0, max(allp[:, 0].max(), 1.0)
-    y0, y1 = min(allp[:, 1].min(), 0.0), allp[:, 1].max() * 1.05 + 1e-12
+    if log:
+        y0, y1 = np.floor(allp[:, 1].min() * 4) / 4, np.ceil(allp[:, 1].max() * 4) / 4 + 1e-9
+    else:
+        y0, y1 = min(allp[:, 1].min(), 0.0), allp[:, 1].max() * 1.05 + 1e-12
     pw, ph = w - left - right, h - top - bottom
 
     def to_px(p):
@@ -86,7 +99,8 @@ def convergence_plot(curves: dict, size_wh=(900, 560), title: str = "cost agains
     for yv in _nice_ticks(y0, y1):
         py = int(round(top + ph - (yv - y0) / (y1 - y0) * ph))
         cv2.line(img, (left - 5, py), (left, py), (0, 0, 0), 1)
-        cv2.putText(img, f"{yv:.3g}", (5, py + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        label = f"{10 ** yv:.2g}" if log else f"{yv:.3g}"
+        cv2.putText(img, label, (5, py + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, "evaluations", (left + pw // 2 - 40, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1,
                 cv2.LINE_AA)
     for k, (label, p) in enumerate(zip(curves.keys(), pts)):
