@@ -6,9 +6,9 @@ initial poses by ``track-cylinders`` (or, when that stage is not available, the 
 perturbed by 0.1 rad / 3 cm, marked in the row names), then ``fit`` at the default budget,
 ``measure`` and the evaluation against ``truth/`` (:mod:`scapecap.fit.evaluate`).
 
-Rows: height and arm span error (mean over frames) and std over frames, silhouette precision
-and recall, mean surface distance, joint error, seconds per frame (wall time of the fit divided
-by the frames, ``--jobs 2`` on 2 cores).
+Rows, per-frame shapes and then ``--shared-shape``: height and arm span error (mean over
+frames) and std over frames, silhouette precision and recall, mean surface distance, joint
+error, seconds per frame (wall time of the fit divided by the frames, ``--jobs 2`` on 2 cores).
 """
 
 from __future__ import annotations
@@ -72,44 +72,49 @@ def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tup
     return take, track
 
 
-def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: Path = BENCH_DIR) -> list[dict]:
-    """Run the fit benchmark; rows (name, value, unit, target)."""
+def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) -> list[dict]:
     from scapecap.fit.evaluate import evaluate_take
+
+    t0 = time.perf_counter()
+    _invoke("scapecap.fit.cli", [take, "-o", out, "--views", 4, "--jobs", jobs, "--evaluations", ev, "--force", *extra])
+    wall = time.perf_counter() - t0
+    _invoke("scapecap.measure.cli", [out])
+    e = evaluate_take(take, out)
+    n = max(len(e["frames"]), 1)
+    rows = []
+    for key, label in (("height", "height"), ("arm_span", "arm span")):
+        if key in e:
+            rows.append({"name": f"fit{tag}: {label} |mean error| (signed {e[key]['error_mm']:+.1f} mm)",
+                         "value": round(abs(e[key]["error_mm"]), 1), "unit": "mm", "target": "<= 5"})
+            rows.append({"name": f"fit{tag}: {label} std over frames", "value": round(e[key]["std_mm"], 1),
+                         "unit": "mm", "target": "<= 10"})
+    m = e["mean"]
+    rows += [
+        {"name": f"fit{tag}: silhouette precision", "value": round(100 * m["precision"], 2), "unit": "%",
+         "target": ">= 95"},
+        {"name": f"fit{tag}: silhouette recall", "value": round(100 * m["recall"], 2), "unit": "%", "target": ">= 95"},
+        {"name": f"fit{tag}: mean surface distance to the true mesh", "value": round(m["surface_mm"] or float("nan"), 1),
+         "unit": "mm", "target": "<= 10"},
+        {"name": f"fit{tag}: mean joint error", "value": round(m["joint_mm"] or float("nan"), 1), "unit": "mm",
+         "target": ""},
+        {"name": f"fit{tag}: seconds per frame ({ev} evaluations, --jobs {jobs}, wall / frames)",
+         "value": round(wall / n, 2), "unit": "s", "target": "<= 10" if not extra else ""},
+    ]
+    return rows
+
+
+def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: Path = BENCH_DIR,
+          shared: bool = True) -> list[dict]:
+    """Run the fit benchmark; rows (name, value, unit, target). ``shared`` adds a
+    ``--shared-shape`` run on the same take."""
     from scapecap.fit.frame import FitConfig
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     root = Path(root)
     take, track = prepare_take(root, frames)
-    out = root / "out"
     ev = FitConfig.evaluations if evaluations is None else int(evaluations)
-    t0 = time.perf_counter()
-    _invoke("scapecap.fit.cli", [take, "-o", out, "--views", 4, "--jobs", jobs, "--evaluations", ev, "--force"])
-    wall = time.perf_counter() - t0
-    _invoke("scapecap.measure.cli", [out])
-    e = evaluate_take(take, out)
-    n = max(len(e["frames"]), 1)
-    tag = "" if track == "cylinders" else f" (init: {track})"
-    rows = []
-    for key, label in (("height", "height"), ("arm_span", "arm span")):
-        if key in e:
-            rows.append({"name": f"fit: {label} error, mean over frames{tag}", "value": round(e[key]["error_mm"], 1),
-                         "unit": "mm", "target": "|x| <= 5"})
-            rows.append({"name": f"fit: {label} std over frames", "value": round(e[key]["std_mm"], 1), "unit": "mm",
-                         "target": "<= 10"})
-    m = e["mean"]
-    rows += [
-        {"name": "fit: silhouette precision", "value": round(100 * m["precision"], 2), "unit": "%", "target": ">= 95"},
-        {"name": "fit: silhouette recall", "value": round(100 * m["recall"], 2), "unit": "%", "target": ">= 95"},
-        {"name": "fit: mean surface distance to the true mesh", "value": round(m["surface_mm"] or float("nan"), 1),
-         "unit": "mm", "target": "<= 10"},
-        {"name": "fit: mean joint error", "value": round(m["joint_mm"] or float("nan"), 1), "unit": "mm",
-         "target": "-"},
-        {"name": f"fit: seconds per frame ({ev} evaluations, --jobs {jobs})", "value": round(wall / n, 2),
-         "unit": "s", "target": "<= 10"},
-    ]
+    tag = "" if track == "cylinders" else f" (init {track})"
+    rows = _fit_rows(take, root / "out", ev, jobs, tag, [])
+    if shared:
+        rows += _fit_rows(take, root / "out-shared", ev, jobs, f"{tag} --shared-shape", ["--shared-shape"])
     return rows
-
-
-if __name__ == "__main__":  # pragma: no cover
-    for r in bench():
-        print(f"{r['name']:60s} {r['value']:>10} {r['unit']:4s} target {r['target']}")
