@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from conftest import TRUE_BETA, TRUE_POSE, TRUE_T
+from fit_toy_take import TRUE_BETA, TRUE_POSE, TRUE_T
 from scapecap.fit.frame import FitConfig, body_space, default_stages, dof_group, fit_frame
 from scapecap.fit.toy import ToyModel
 from scapecap.render.cost import Likelihood

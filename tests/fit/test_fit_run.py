@@ -3,7 +3,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_toy_take
+from fit_toy_take import make_toy_take
 from scapecap.fit.cli import command
 from scapecap.fit import run as fit_run
 
