@@ -15,7 +15,7 @@ from scapecap.errors import InputError
 from scapecap.io.files import atomic_write_bytes, atomic_write_text, natural_key, read_json, write_json
 from scapecap.measure.anthropometry import (DEFAULT_DENSITY, deviation_colours, measure_tpose, summarize,
                                             vertex_deviation)
-from scapecap.measure.tpose import tpose_mesh, tpose_pose
+from scapecap.measure.tpose import tpose_mesh
 
 FORMAT_VERSION = 1
 CSV_FIELDS = ("frame", "height_m", "arm_span_m", "leg_length_m", "shoulder_breadth_m", "chest_circumference_m",
@@ -44,20 +44,19 @@ def measure_out(out_dir, model, density: float = DEFAULT_DENSITY) -> dict:
 
     out_dir = Path(out_dir)
     fits = read_fits(out_dir)
-    pose = tpose_pose(model)
     per_frame, meshes, betas = [], [], []
     for name, rec in fits.items():
         beta = np.asarray(rec["betas"], dtype=np.float64)
         if beta.shape != (int(model.n_betas),):
             raise InputError(f"{out_dir / 'fit' / (name + '.json')}: {beta.size} shape coefficients; "
                              f"the model has {model.n_betas}")
-        v, joints = tpose_mesh(model, beta, pose)
+        v, joints = tpose_mesh(model, beta)
         m = measure_tpose(v, model.faces, joints, density)
         per_frame.append({"frame": name, **m})
         meshes.append(v)
         betas.append(beta)
     mean_beta = np.mean(betas, axis=0)
-    v_mean, _ = tpose_mesh(model, mean_beta, pose)
+    v_mean, _ = tpose_mesh(model, mean_beta)
     atomic_write_bytes(out_dir / "tpose.ply", ply_bytes(v_mean, model.faces))
     dev, dmean, dstd = vertex_deviation(np.stack(meshes))
     atomic_write_bytes(out_dir / "shape_deviation.ply",
