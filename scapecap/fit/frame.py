@@ -7,7 +7,7 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 0. a grid over the shape space's height and volume directions (tracked pose), coarse level;
 1. ``shape+torso``: beta, T, root and torso/head angles, on the low-resolution mesh and image
    (level 0: the decimated mesh, images at ``coarse_scale``);
-2. ``limb0..3``: each arm and leg in its own partition, level 0;
+2. ``limbs``: the arm and leg angles, level 0 (or each limb apart: ``limb_partitions``);
 3. ``all``: everything, level 0, narrower;
 4. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
 
@@ -140,7 +140,9 @@ class FitConfig:
     compensated_moves : the refinement also tries turning the pelvis alone
         (:func:`compensated_directions`).
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
-        limbs at once.
+        limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
+        iterations, and on a synthesized take all limbs at once was as good or slightly better
+        (surface distance 9.4 vs 9.8 mm).
     """
 
     evaluations: int = 1500
@@ -160,7 +162,7 @@ class FitConfig:
     refine_min_rate: float = 0.5
     full_refine: int = 0
     compensated_moves: bool = True
-    limb_partitions: bool = True
+    limb_partitions: bool = False
     shape_grid_extent: float = 3.0
 
 
