@@ -7,10 +7,14 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    *initialize* -- scale the cylinder body to the hull's height (first time only; after the
    search below, scale and radius factor are refined on a small grid by the cost), put the pelvis
    above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
-   thin-axis pair) with the rest pose, then a broad annealed search of the root and torso
-   (limbs at rest) from the best heading and from its front/back twin, then of all angles;
+   thin-axis pair) in the neutral pose (arms hanging), then a broad annealed search of the root and torso
+   (limbs at rest) from the best heading and the three at right angles to it, then of all angles
+   from the best two of those, then a search from the winner's front/back twin
+   (:func:`mirror_state`); the lowest cost wins;
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
-   centroid's motion) and run one annealed search (``layers`` layers of ``particles``);
+   centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
+   into root/torso, each leg, arms and head, then all; the first particle set also holds
+   :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped);
 4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs,
    or the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from
    the hull and keep whichever of the two estimates costs less.
@@ -32,7 +36,7 @@ import numpy as np
 
 from scapecap.body import skeleton as sk
 from scapecap.fit.anneal import AnnealedSearch
-from scapecap.track.cost import TrackCost
+from scapecap.track.cost import TrackCost, neutral_pose
 from scapecap.track.model import FROZEN_DOFS, N_POSE, STATE_DIM, CylinderBody
 from scapecap.track.visual_hull import carve, heading_candidates
 
@@ -43,6 +47,51 @@ TRANSLATION_DOFS = [N_POSE, N_POSE + 1, N_POSE + 2]
 LEG_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("hip", "knee", "ankle")]
 ARM_HEAD_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("shoulder", "elbow", "wrist")
                  or n.startswith("head_")]
+def _limb(side: str, joints) -> list:
+    return [i for i, n in enumerate(sk.POSE_NAMES) if n.startswith(side + "_") and n.split("_")[1] in joints]
+
+
+#: DOFs of each limb, for the limb-reset hypotheses of a tracked frame.
+LIMBS = {f"{side}_{kind}": _limb(side, joints) for side in ("l", "r")
+         for kind, joints in (("arm", ("shoulder", "elbow", "wrist")), ("leg", ("hip", "knee", "ankle")))}
+#: Pose of a limb in the limb-reset hypotheses: the prior's neutral pose (arms hanging).
+LIMB_NEUTRAL = neutral_pose()
+
+
+def limb_hypotheses(state: np.ndarray) -> np.ndarray:
+    """(K, D) variants of a state that may get a stuck limb out of a wrong minimum.
+
+    Each limb set to neutral; each limb copied from its mirror limb (same angles = mirror pose);
+    the two arms swapped; the two legs swapped.
+    """
+    out = []
+    for name, dofs in LIMBS.items():
+        v = state.copy()
+        v[dofs] = LIMB_NEUTRAL[dofs]
+        out.append(v)
+        other = LIMBS[("r" if name[0] == "l" else "l") + name[1:]]
+        v = state.copy()
+        v[dofs] = state[other]
+        out.append(v)
+    for kind in ("arm", "leg"):
+        v = state.copy()
+        v[LIMBS[f"l_{kind}"]], v[LIMBS[f"r_{kind}"]] = state[LIMBS[f"r_{kind}"]], state[LIMBS[f"l_{kind}"]]
+        out.append(v)
+    return np.array(out)
+
+
+def mirror_state(state: np.ndarray) -> np.ndarray:
+    """The front/back twin of a state: turned by pi, left and right limbs swapped, the torso's and
+    head's sideways lean and twist negated (a pose that casts nearly the same silhouettes)."""
+    v = state.copy()
+    v[ROOT_TWIST] = wrap_angle(v[ROOT_TWIST] + np.pi)
+    for kind in ("arm", "leg"):
+        v[LIMBS[f"l_{kind}"]], v[LIMBS[f"r_{kind}"]] = state[LIMBS[f"r_{kind}"]], state[LIMBS[f"l_{kind}"]]
+    for n in ("torso_lat", "torso_twist", "head_lat", "head_twist"):
+        v[sk.pose_index(n)] = -state[sk.pose_index(n)]
+    return v
+
+
 #: Partitioned search (Deutscher & Reid): DOF groups searched in turn, and their shares of the layers.
 STAGES = ((ROOT_DOFS + TORSO_DOFS + TRANSLATION_DOFS, 0.25),
           ([i for i in LEG_DOFS if sk.POSE_NAMES[i].startswith("l_")], 0.15),
@@ -62,7 +111,8 @@ class TrackSettings:
     """Tracker settings (defaults tuned for 3-4 views of 640x480).
 
     particles, layers : the per-frame annealed search.
-    init_particles, init_layers : the broad search of an initialization.
+    init_particles, init_layers : the broad search of an initialization; init_restarts : how many
+        independent initializations are run (the lowest cost wins).
     noise : diffusion sigma at layer 0 as a fraction of each angle's range (capped at ``max_sigma``).
     init_noise : the same for initializations.
     translation_sigma_m : diffusion sigma of T at layer 0 (frame to frame), meters.
@@ -71,13 +121,14 @@ class TrackSettings:
     headings : orientations tried by the heading search.
     jump_factor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
-    edge_weight, penetration_weight : see :mod:`scapecap.track.cost`.
+    edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
     """
 
     particles: int = 150
     layers: int = 8
     init_particles: int = 300
     init_layers: int = 12
+    init_restarts: int = 2
     noise: float = 0.06
     init_noise: float = 0.2
     max_sigma: float = 0.3
@@ -92,6 +143,7 @@ class TrackSettings:
     scale_to_subject: bool = True
     edge_weight: float = 0.2
     penetration_weight: float = 3.0
+    prior_weight: float = 0.5
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -172,7 +224,8 @@ class Tracker:
             scale = min(1.0, WORK_WIDTH_PX / max(c.width for c in self.cameras))
         self.work_scale = float(scale)
         self.cost = TrackCost(self.body, self.cameras, scale=self.work_scale, edge_weight=settings.edge_weight,
-                              penetration_weight=settings.penetration_weight, backend=backend, undistort=undistort)
+                              penetration_weight=settings.penetration_weight, prior_weight=settings.prior_weight,
+                              backend=backend, undistort=undistort)
         lo, hi = self.body.state_bounds()
         lo[ROOT_TWIST], hi[ROOT_TWIST] = -np.inf, np.inf
         self.lower, self.upper = lo, hi
@@ -186,10 +239,11 @@ class Tracker:
         self.recent_costs: list = []
 
     # ------------------------------------------------------------------ sigmas and searches
-    def sigmas(self, frac: float, translation_m: float, dofs=None) -> np.ndarray:
-        """(D,) layer-0 sigma per DOF; DOFs not in ``dofs`` (indices) and frozen DOFs get 0."""
+    def sigmas(self, frac: float, translation_m: float, dofs=None, cap: float | None = None) -> np.ndarray:
+        """(D,) layer-0 sigma per DOF (angles: ``frac`` of the range, at most ``cap``, default
+        ``settings.max_sigma``); DOFs not in ``dofs`` (indices) and frozen DOFs get 0."""
         s = np.zeros(STATE_DIM)
-        s[:N_POSE] = np.clip(frac * self.angle_range, 0.01, self.settings.max_sigma)
+        s[:N_POSE] = np.clip(frac * self.angle_range, 0.01, self.settings.max_sigma if cap is None else cap)
         s[N_POSE:] = translation_m
         s[N_POSE + 2] = 0.5 * translation_m
         s[self.frozen] = 0.0
@@ -203,8 +257,10 @@ class Tracker:
         return AnnealedSearch(self.lower, self.upper, scale=np.ones(STATE_DIM), particles=particles, layers=layers,
                               noise=sigma, decay=self.settings.decay, survival=self.settings.survival)
 
-    def _run(self, start, sigma, particles, layers, rng, staged: bool = True):
+    def _run(self, start, sigma, particles, layers, rng, staged: bool = True, extra=None):
         """Annealed search from a state (D,); partitioned into ``STAGES`` when ``staged``.
+
+        ``extra`` (K, D): further start hypotheses put into the first particle set.
 
         Returns (best state, its cost, evaluations).
         """
@@ -222,7 +278,13 @@ class Tracker:
                 else:
                     sg = 0.35 * sigma
                 plan.append((sg, max(1, int(round(share * layers)))))
-        particles_set, costs = np.asarray(start, dtype=np.float64), None
+        start = np.asarray(start, dtype=np.float64)
+        if start.ndim == 1 and extra is not None and len(extra):
+            start_set = self._search(sigma, particles, 1).initial_particles(start, rng)
+            k = min(len(extra), particles - 1)
+            start_set[1:1 + k] = np.clip(extra[:k], self.lower, self.upper)
+            start = start_set
+        particles_set, costs = start, None
         best, best_cost, evals = None, np.inf, 0
         for sg, m in plan:
             if not np.any(sg > 0):
@@ -259,12 +321,28 @@ class Tracker:
         return best[0]
 
     def initialize(self, hull, rng, start_pose=None):
-        """Broad search from the visual hull (module docstring, step 2). Returns (state, cost, evaluations)."""
+        """Broad search from the visual hull (module docstring, step 2), ``init_restarts`` times
+        from independent draws; the lowest cost wins. Returns (state, cost, evaluations)."""
         s = self.settings
         fit_size = s.scale_to_subject and not self.sized and not hull.empty
         if fit_size:
             self.set_body_scale(float(np.clip(hull.height / self.base_body.height, 0.8, 1.25)))
-        pose = np.zeros(N_POSE) if start_pose is None else np.array(start_pose, dtype=np.float64)
+        best, evals = None, 0
+        for _ in range(max(1, s.init_restarts)):
+            st, cst, ev = self._initialize_once(hull, rng, start_pose)
+            evals += ev
+            if best is None or cst < best[1]:
+                best = (st, cst)
+        if fit_size:
+            self.sized = True
+            cst = self.fit_body_size(best[0])
+            evals += len(SIZE_GRID) * len(WIDTH_GRID)
+            best = (best[0], cst)
+        return best[0], best[1], evals
+
+    def _initialize_once(self, hull, rng, start_pose=None):
+        s = self.settings
+        pose = neutral_pose() if start_pose is None else np.array(start_pose, dtype=np.float64)
         T = self.body.translation_for(hull.centroid[:2])
         evals = 0
         # heading search over orientations, rest pose
@@ -274,30 +352,31 @@ class Tracker:
         c = self.cost.costs(cand)
         evals += len(cand)
         h0 = float(cand[int(np.argmin(c)), ROOT_TWIST])
-        # root + torso for the best heading and its twin, then everything
+        # root + torso for the best heading and the three at right angles, then everything
         coarse = self.sigmas(s.init_noise, 0.1, dofs=ROOT_DOFS + TORSO_DOFS + [N_POSE, N_POSE + 1, N_POSE + 2])
         coarse[ROOT_TWIST] = 0.4
         found = []
-        for h in (h0, wrap_angle(h0 + np.pi)):
+        for h in wrap_angle(h0 + np.arange(4) * np.pi / 2):
             start = self.body.join(pose, T)
             start[ROOT_TWIST] = h
-            st, cst, ev = self._run(start, coarse, max(s.init_particles // 2, 20), max(s.init_layers // 2, 2), rng)
+            st, cst, ev = self._run(start, coarse, max(s.init_particles // 3, 20), max(s.init_layers // 2, 2), rng)
             found.append((cst, st))
             evals += ev
         found.sort(key=lambda x: x[0])
         full = self.sigmas(s.init_noise, 0.05)
         full[ROOT_TWIST] = 0.2
         best = None
-        for k, (cst0, st) in enumerate(found):
+        for k, (cst0, st) in enumerate(found[:2]):
             st2, cst, ev = self._run(st, full, s.init_particles, s.init_layers, rng)
             evals += ev
             if best is None or cst < best[1]:
                 best = (st2, cst)
-        if fit_size:
-            self.sized = True
-            cst = self.fit_body_size(best[0])
-            evals += len(SIZE_GRID) * len(WIDTH_GRID)
-            best = (best[0], cst)
+        # the front/back twin of the winner, limbs already placed
+        st2, cst, ev = self._run(mirror_state(best[0]), self.sigmas(s.noise, s.translation_sigma_m), s.init_particles,
+                                 s.layers, rng)
+        evals += ev
+        if cst < best[1]:
+            best = (st2, cst)
         return best[0], best[1], evals
 
     # ------------------------------------------------------------------ per frame
@@ -320,6 +399,8 @@ class Tracker:
         hull = carve(self.cameras, masks, fine=0.03 if self.state is None else 0.04)
         if hull.empty:
             warnings.append(f"frame {frame}: the views' silhouettes do not intersect (visual hull empty)")
+        # one view carves a cone, not a hull: no translation prediction or hull test from it
+        hull_ok = not hull.empty and hull.views >= 2
         res = FrameResult(frame, None, views=views, warnings=warnings)
         evals = 0
         if init_state is not None:
@@ -351,11 +432,12 @@ class Tracker:
                 st, cst = st2, cst2
         else:
             start = self.state.copy()
-            if not hull.empty and self.hull_centroid is not None:
+            if hull_ok and self.hull_centroid is not None:
                 start[N_POSE:N_POSE + 2] += (hull.centroid - self.hull_centroid)[:2]
-            st, cst, ev = self._run(start, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng)
+            st, cst, ev = self._run(start, self.sigmas(s.noise, s.translation_sigma_m), s.particles, s.layers, rng,
+                                    extra=limb_hypotheses(start))
             evals += ev
-            if self._lost(st, cst, hull):
+            if self._lost(st, cst, hull if hull_ok else None) and not hull.empty:
                 res.lost = True
                 st2, cst2, ev = self.initialize(hull, rng, start_pose=None)
                 evals += ev
@@ -364,8 +446,8 @@ class Tracker:
                 if cst2 < cst:
                     st, cst = st2, cst2
         self.state = st
-        if not hull.empty:
-            self.hull_centroid = hull.centroid
+        self.hull_centroid = hull.centroid if hull_ok else None
+        if hull_ok:
             res.hull_centroid = [float(x) for x in hull.centroid]
             res.hull_height = hull.height
         self.recent_costs = (self.recent_costs + [cst])[-s.history:]
@@ -377,7 +459,7 @@ class Tracker:
         s = self.settings
         if len(self.recent_costs) >= 2 and cost > s.jump_factor * float(np.median(self.recent_costs)):
             return True
-        if not hull.empty:
+        if hull is not None and not hull.empty:
             pelvis = self.body.forward(state)[1][0]
             if np.linalg.norm(pelvis[:2] - hull.centroid[:2]) > s.hull_distance_m:
                 return True

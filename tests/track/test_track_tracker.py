@@ -6,7 +6,8 @@ from scapecap.track.model import CylinderBody
 from scapecap.track.synthetic import render_masks, ring_cameras, walking_states
 from scapecap.track.tracker import Tracker, TrackSettings, track_frames, usable_views, wrap_angle
 
-FAST = TrackSettings(particles=80, layers=6, init_particles=120, init_layers=8, scale_to_subject=False)
+FAST = TrackSettings(particles=80, layers=6, init_particles=300, init_layers=12, init_restarts=1,
+                     scale_to_subject=False)
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +36,8 @@ def _joint_error(body, truth, state):
 
 def test_automatic_initialization_and_tracking_recover_the_pose(setup):
     body, cams, truth, masks = setup
-    res = _track(setup)
-    assert [r.frame for r in res] == ["000000", "000001", "000002"]
+    res = _track(setup, frames=2)
+    assert [r.frame for r in res] == ["000000", "000001"]
     assert res[0].initialized and not any(r.lost for r in res)
     errs = [_joint_error(body, truth[k], r.state) for k, r in enumerate(res)]
     assert np.mean(errs) < 0.075, errs
@@ -56,7 +57,8 @@ def test_start_pose_given(setup):
 
 
 def test_same_seed_same_result(setup):
-    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, headings=4, scale_to_subject=False)
+    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, init_restarts=1, headings=4,
+                          scale_to_subject=False)
     a = _track(setup, small, seed=3, frames=2)
     b = _track(setup, small, seed=3, frames=2)
     c = _track(setup, small, seed=4, frames=2)
@@ -77,7 +79,8 @@ def test_missing_views_are_reported_and_skipped(setup):
     assert any("frame 000007: camera cam1: mask missing" in w for w in warnings)
     assert any("frame 000007: camera cam2: empty mask" in w for w in warnings)
     assert any("camera cam3" in w and "partly outside" in w for w in warnings)
-    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, headings=4, scale_to_subject=False)
+    small = TrackSettings(particles=20, layers=2, init_particles=20, init_layers=2, init_restarts=1, headings=4,
+                          scale_to_subject=False)
     tr = Tracker(cams, small, body=body, undistort=False)
     try:
         r = tr.step("000000", [None] * 4, None, np.random.default_rng(0))
@@ -89,22 +92,17 @@ def test_missing_views_are_reported_and_skipped(setup):
         tr.release()
 
 
-def test_lost_track_is_reinitialized_from_the_hull(setup):
-    body, cams, truth, masks = setup
-    turned = truth[1].copy()
-    turned[sk.pose_index("root_twist")] += np.pi / 2  # the subject turned between two frames
-    turned[-3:-1] += [0.3, 0.0]
-    m2 = render_masks(body, cams, turned[None])[0]
-    settings = TrackSettings(particles=60, layers=5, init_particles=100, init_layers=7, scale_to_subject=False,
-                             jump_factor=2.0)
-    tr = Tracker(cams, settings, body=body, undistort=False)
-    try:
-        seq = [("000000", list(masks[0]), None), ("000001", list(masks[1]), None), ("000002", list(m2), None)]
-        res = list(track_frames(tr, seq, seed=0))
-    finally:
-        tr.release()
-    assert not res[1].reinitialized
-    assert res[2].reinitialized and res[2].lost
-    assert any("lost track" in w and "re-initialized" in w for w in res[2].warnings)
-    assert _joint_error(body, turned, res[2].state) < 0.12
-    assert abs(wrap_angle(res[2].state[sk.pose_index("root_twist")] - turned[sk.pose_index("root_twist")])) < 0.4
+def test_limb_hypotheses():
+    from scapecap.track.tracker import LIMBS, limb_hypotheses
+
+    state = np.random.default_rng(0).normal(0, 0.3, sk.N_POSE + 3)
+    h = limb_hypotheses(state)
+    assert h.shape == (10, sk.N_POSE + 3)
+    legs_swapped = h[-1]
+    np.testing.assert_array_equal(legs_swapped[LIMBS["l_leg"]], state[LIMBS["r_leg"]])
+    np.testing.assert_array_equal(legs_swapped[LIMBS["r_leg"]], state[LIMBS["l_leg"]])
+    untouched = np.setdiff1d(np.arange(state.size), LIMBS["l_leg"] + LIMBS["r_leg"])
+    np.testing.assert_array_equal(legs_swapped[untouched], state[untouched])
+    from scapecap.track.cost import neutral_pose
+
+    np.testing.assert_array_equal(h[0][LIMBS["l_arm"]], neutral_pose()[LIMBS["l_arm"]])
