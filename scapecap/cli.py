@@ -20,6 +20,7 @@ COMMANDS = [
     ("scapecap.calib.cli", "convert_command"),
     ("scapecap.synth.cli", "command"),
     ("scapecap.background.cli", "command"),
+    ("scapecap.track.cli", "command"),
     ("scapecap.fit.cli", "command"),
     ("scapecap.measure.cli", "command"),
     ("scapecap.io.export_cli", "command"),
