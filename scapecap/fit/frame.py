@@ -1,0 +1,528 @@
+"""Fit the SCAPE model to one frame's silhouettes: s = (beta, joint angles, T) (paper section 4).
+
+The state vector is ``s = concat(beta (B,), pose (P,), T (3,))`` (:class:`BodySpace`). The
+search (:func:`scapecap.fit.search.importance_search`) starts from a Gaussian at the tracked
+pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stages`):
+
+0. a grid over the shape space's height and volume directions (tracked pose), coarse level;
+1. ``shape+torso``: beta, T, root and torso/head angles, on the low-resolution mesh and image
+   (level 0: the decimated mesh, images at ``coarse_scale``);
+2. ``limbs``: the arm and leg angles, level 0 (or each limb apart: ``limb_partitions``);
+3. ``all``: everything, level 0, narrower;
+4. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
+
+then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
+plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it lowers
+the cost faster per evaluation than the last stochastic stage did, and last the
+full-resolution mesh (level 2) scores the result (optionally a short polish there). The
+low-resolution model's shape coefficients are mapped from the full model's
+(:func:`lowres_beta_map`), since the two shape spaces are learned apart.
+The full mesh costs about 8x the decimated one to render on a CPU (triangle-bound), so the
+full budget at the full mesh would take several times the 10 s per frame target.
+
+The prior p(s) is the box of the joint limits and a Gaussian N(0, beta_std^2) on beta.
+
+The model object needs (``scapecap.body.model.ScapeModel``): ``n_betas``, ``beta_std``,
+``n_dof``, ``dof_names``, ``pose_limits (P, 2)``, ``faces``, ``meshes(betas, poses, Ts)``,
+``mesh``, ``joints``, ``joint_names`` and optionally ``lowres`` (the same for a decimated mesh).
+The likelihood objects need ``costs(VB (N, V, 3)) -> (N,)`` and ``precision_recall(V) -> dict``
+(``scapecap.render.cost.Likelihood``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from scapecap.fit.refine import pattern_search
+from scapecap.fit.search import Stage, importance_search
+
+FORMAT_VERSION = 1
+
+#: The named joints of the file formats (DESIGN.md).
+JOINT_NAMES = ("pelvis", "neck", "head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
+               "l_wrist", "r_wrist", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
+
+_GROUP_WORDS = (
+    ("arms", ("shoulder", "elbow", "wrist", "arm", "hand", "clavicle")),
+    ("legs", ("hip", "knee", "ankle", "leg", "foot")),
+    ("root", ("root", "global")),
+)
+
+
+def dof_group(name: str) -> str:
+    """Partition of a pose DOF by its name: 'root', 'torso' (spine, neck, head), 'arms', 'legs'."""
+    n = name.lower()
+    for group, words in _GROUP_WORDS:
+        if any(w in n for w in words):
+            return group
+    return "torso"
+
+
+@dataclass(frozen=True)
+class BodySpace:
+    """Layout of the state vector ``s = (beta, pose, T)`` of one model.
+
+    n_betas, n_dof : int. beta_std : (B,) prior std. lower, upper : (D,) box of s (joint limits;
+    beta within +-6 std; T unbounded). groups : (D,) str, the partition of each dimension
+    ('shape', 'root', 'torso', 'arms', 'legs', 'T'). names : (D,) str.
+    """
+
+    n_betas: int
+    n_dof: int
+    beta_std: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    groups: tuple
+    names: tuple
+
+    @property
+    def dim(self) -> int:
+        return self.n_betas + self.n_dof + 3
+
+    def split(self, x: np.ndarray):
+        """(..., D) -> beta (..., B), pose (..., P), T (..., 3)."""
+        x = np.asarray(x, dtype=np.float64)
+        b, p = self.n_betas, self.n_dof
+        return x[..., :b], x[..., b:b + p], x[..., b + p:]
+
+    def join(self, beta, pose, translation) -> np.ndarray:
+        return np.concatenate([np.asarray(beta, float).ravel(), np.asarray(pose, float).ravel(),
+                               np.asarray(translation, float).ravel()])
+
+    def mask(self, *groups) -> np.ndarray:
+        """(D,) bool, the dimensions in any of ``groups``."""
+        return np.isin(np.asarray(self.groups), groups)
+
+
+def body_space(model, beta_bound: float = 6.0) -> BodySpace:
+    """The :class:`BodySpace` of a model (see the module docstring for what it needs)."""
+    nb, nd = int(model.n_betas), int(model.n_dof)
+    std = np.asarray(model.beta_std, dtype=np.float64).reshape(nb)
+    lim = np.asarray(model.pose_limits, dtype=np.float64).reshape(nd, 2)
+    names = list(getattr(model, "dof_names", None) or [f"dof{i}" for i in range(nd)])
+    lower = np.concatenate([-beta_bound * std, lim[:, 0], np.full(3, -np.inf)])
+    upper = np.concatenate([beta_bound * std, lim[:, 1], np.full(3, np.inf)])
+    groups = ("shape",) * nb + tuple(dof_group(n) for n in names) + ("T",) * 3
+    all_names = tuple(f"beta{i}" for i in range(nb)) + tuple(names) + ("tx", "ty", "tz")
+    return BodySpace(nb, nd, std, lower, upper, groups, all_names)
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Settings of one frame's fit (every field has a command-line option or a sane default).
+
+    evaluations : total likelihood evaluations per frame (the paper: about 1,500).
+    particles : N, samples per importance-sampling iteration (20: on a synthesized take, 20
+        gave 1.5 mm lower surface distance and 1.5 % better precision and recall than 40 at
+        1,500 evaluations: more iterations beat wider ones at this budget).
+    refine : run the deterministic refinement after the search.
+    refine_fraction : share of the budget for the refinement.
+    fine_fraction : share of the budget for the full-resolution stochastic stage.
+    coarse_scale : image scale of the coarse level (the low-resolution mesh is used there too).
+    survival : effective-sample-size fraction for the annealing temperature.
+    std_shape : first importance std of beta, in prior stds. std_root, std_torso, std_limbs :
+        of the angles, radians. std_translation : meters.
+    a : weight of the model-outside-silhouette term of eq. 5 (None: the likelihood's default,
+        0.75 as the paper, for loose clothing). 0.5 by default: with tight silhouettes (mask IoU
+        0.99 on the synthesized takes) it measured 2-3 % better recall and 1 mm lower surface
+        distance than 0.75, which shrinks the body into the silhouette.
+    shape_grid, shape_grid_extent : before the search, a shape_grid x shape_grid grid over the
+        height and volume directions of the shape space (+- extent stds, tracked pose), at the
+        coarse level (0 or 1: off).
+    refine_min_rate : the refinement stops when a sweep gains less per evaluation than this
+        fraction of the last stochastic stage's gain per evaluation.
+    full_refine : evaluations of a last pattern search with the full-resolution mesh (0: off;
+        the result is always scored at full resolution).
+    compensated_moves : the refinement also tries turning the pelvis alone
+        (:func:`compensated_directions`).
+    limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
+        limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
+        iterations, and on a synthesized take all limbs at once was as good or slightly better
+        (surface distance 9.4 vs 9.8 mm).
+    """
+
+    evaluations: int = 1500
+    particles: int = 20
+    refine: bool = True
+    refine_fraction: float = 0.25
+    fine_fraction: float = 0.1
+    coarse_scale: float = 0.5
+    survival: float = 0.5
+    std_shape: float = 1.0
+    std_root: float = 0.08
+    std_torso: float = 0.1
+    std_limbs: float = 0.2
+    std_translation: float = 0.04
+    a: float | None = 0.5
+    shape_grid: int = 7
+    refine_min_rate: float = 0.5
+    full_refine: int = 0
+    compensated_moves: bool = True
+    limb_partitions: bool = False
+    shape_grid_extent: float = 3.0
+
+
+def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
+    """(D,) standard deviations of the first importance function."""
+    per = {"shape": None, "root": config.std_root, "torso": config.std_torso, "arms": config.std_limbs,
+           "legs": config.std_limbs, "T": config.std_translation}
+    out = np.empty(space.dim)
+    for i, g in enumerate(space.groups):
+        out[i] = per[g] if per[g] is not None else config.std_shape * space.beta_std[i]
+    return out
+
+
+def refine_steps(space: BodySpace) -> np.ndarray:
+    """(D,) first steps of the pattern search: 0.25 prior std of beta, 0.03 rad for the root,
+    0.05 rad for the other angles, 1 cm for T."""
+    per = {"root": 0.03, "torso": 0.05, "arms": 0.06, "legs": 0.05, "T": 0.01}
+    return np.array([0.25 * space.beta_std[i] if g == "shape" else per[g] for i, g in enumerate(space.groups)])
+
+
+def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = False) -> tuple[list[Stage], int]:
+    """The partitioned, coarse-to-fine schedule for ``config.evaluations``; and the refinement budget.
+
+    Stages get iterations = share of the budget / particles (at least one iteration each).
+    """
+    e = int(config.evaluations)
+    n = max(4, int(config.particles))
+    refine_budget = int(round(e * config.refine_fraction)) if config.refine else 0
+    fine = int(round(e * config.fine_fraction))
+    coarse = max(e - refine_budget - fine, 0)
+    shape = () if fixed_shape else ("shape",)
+    first = space.mask(*shape, "T", "root", "torso")
+    limbs = space.mask("arms", "legs")
+    every = space.mask(*shape, "T", "root", "torso", "arms", "legs")
+
+    def iters(budget):
+        return max(1, int(budget // n))
+
+    stages = [Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0)]
+    if config.limb_partitions:
+        names = np.asarray(space.names)
+        sides = [limbs & np.char.startswith(names.astype(str), f"{side}_") for side in ("l", "r")]
+        parts = [sides[i] & space.mask(g) for g in ("arms", "legs") for i in range(2)]
+        parts = [p for p in parts if p.any()]
+        rest = limbs & ~np.any(parts, axis=0) if parts else limbs
+        if rest.any():
+            parts.append(rest)
+        for k, p in enumerate(parts):
+            stages.append(Stage(f"limb{k}", p, iters(0.30 * coarse / len(parts)), n, level=0, spread=1.0))
+    else:
+        stages.append(Stage("limbs", limbs, iters(0.30 * coarse), n, level=0, spread=1.0))
+    stages.append(Stage("all", every, iters(0.35 * coarse), n, level=0, spread=0.4))
+    if fine > 0:
+        stages.append(Stage("fine", every, iters(fine), n, level=1, spread=0.15))
+    # rounding: whole iterations to the 'all' stage, the rest to the refinement
+    slack = e - refine_budget - sum(st.evaluations for st in stages)
+    k = [st.name for st in stages].index("all")
+    if slack >= n:
+        stages[k] = replace(stages[k], iterations=stages[k].iterations + slack // n)
+        slack -= (slack // n) * n
+    if config.refine and slack > 0:
+        refine_budget += slack
+    return stages, refine_budget
+
+
+def shape_directions(model) -> np.ndarray:
+    """(2, B) unit directions in whitened shape space (beta / beta_std) that change the rest
+    body's height and its volume fastest (the second made orthogonal to the first).
+
+    The rest mesh is affine in beta, so finite differences of 1 std are exact up to the
+    max/min in the height. Used to start the search near the subject's size
+    (:func:`shape_grid_search`).
+    """
+    nb = int(model.n_betas)
+    std = np.asarray(model.beta_std, dtype=np.float64)
+    tpose = getattr(model, "tpose", None)
+    if tpose is None:
+        return np.zeros((0, nb))
+    faces = np.asarray(model.faces)
+
+    def feats(beta):
+        v = np.asarray(tpose(beta), dtype=np.float64)
+        a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+        vol = abs(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0
+        return np.array([v[:, 2].max() - v[:, 2].min(), vol])
+
+    f0 = feats(np.zeros(nb))
+    g = np.stack([feats(np.eye(nb)[k] * std[k]) - f0 for k in range(nb)], axis=1)  # (2, B) per std
+    d1 = g[0] / max(np.linalg.norm(g[0]), 1e-12)
+    d2 = g[1] - (g[1] @ d1) * d1
+    d2 = d2 / max(np.linalg.norm(d2), 1e-12)
+    return np.stack([d1, d2])
+
+
+def shape_grid_search(cost_fn, space: "BodySpace", x0: np.ndarray, directions: np.ndarray,
+                      extent: float = 3.0, steps: int = 7) -> tuple[np.ndarray, float, int]:
+    """Best state on a grid of shapes ``beta = beta_std * sum_k s_k d_k``, s_k in [-extent, extent],
+    the rest of the state as ``x0``. Returns (x, cost, evaluations)."""
+    if len(directions) == 0:
+        c = float(cost_fn(x0[None])[0])
+        return x0, c, 1
+    axes = [np.linspace(-extent, extent, steps)] * len(directions)
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(directions))
+    xs = np.repeat(x0[None], len(grid), axis=0)
+    xs[:, :space.n_betas] = (grid @ directions) * space.beta_std
+    xs = np.clip(xs, space.lower, space.upper)
+    c = np.asarray(cost_fn(xs), dtype=np.float64)
+    i = int(np.argmin(c))
+    return xs[i], float(c[i]), len(xs)
+
+
+def lowres_beta_map(model) -> np.ndarray | None:
+    """(B_low, B) matrix taking full-model shape coefficients to the low-resolution model's.
+
+    The two models' shape spaces are learned separately, so their coefficients need not agree
+    (order, sign, scale). Both rest meshes are affine in beta (``tpose``), so the map is the
+    least-squares fit of the low model's rest-mesh basis to the full one's at the kept vertices
+    (``lowres.vertex_map``). None when the model has no low-resolution model or no vertex map
+    (then the coefficients are used as they are).
+    """
+    low = getattr(model, "lowres", None)
+    keep = getattr(low, "vertex_map", None)
+    if low is None or keep is None or not hasattr(model, "tpose") or not hasattr(low, "tpose"):
+        return None
+    cached = getattr(model, "_fit_lowres_beta_map", None)
+    if cached is not None:
+        return cached
+    nb, nl = int(model.n_betas), int(low.n_betas)
+    f0 = np.asarray(model.tpose(np.zeros(nb)), np.float64)[keep]
+    l0 = np.asarray(low.tpose(np.zeros(nl)), np.float64)
+    F = np.stack([(np.asarray(model.tpose(np.eye(nb)[k]), np.float64)[keep] - f0).ravel() for k in range(nb)], 1)
+    L = np.stack([(np.asarray(low.tpose(np.eye(nl)[k]), np.float64) - l0).ravel() for k in range(nl)], 1)
+    M, *_ = np.linalg.lstsq(L, F, rcond=None)
+    try:
+        model._fit_lowres_beta_map = M
+    except AttributeError:  # pragma: no cover - frozen objects
+        pass
+    return M
+
+
+def compensated_directions(model, space: BodySpace, x: np.ndarray, parts=(0,), arm: float = 0.1) -> np.ndarray:
+    """Moves that turn one part alone: a DOF of ``parts`` plus the rotations of that part's
+    children that keep every other part where it is (least squares).
+
+    A cylinder track often gets the pelvis twist wrong with the torso and hips twisted back to
+    match; no single angle can undo that without making things worse, but "pelvis twist with
+    torso and hips counter-twisted" can. Needs the 15-part skeleton (``scapecap.body.skeleton``)
+    and ``model.rest_joints``; otherwise no directions.
+
+    Returns
+    -------
+    (K, D) float64, one direction per DOF of ``parts`` (state units: radians on the pose dims).
+    """
+    try:
+        from scapecap.body import skeleton as sk
+    except ImportError:  # pragma: no cover
+        return np.zeros((0, space.dim))
+    if space.n_dof != sk.N_POSE or not hasattr(model, "rest_joints"):
+        return np.zeros((0, space.dim))
+    beta, pose, _ = space.split(x)
+    jr = np.asarray(model.rest_joints(beta[None])[0], dtype=np.float64)[: sk.N_PARTS]
+    axes = arm * np.eye(3)
+
+    def markers(q):  # (B, 15, 4, 3): each part's pivot and three points on its axes
+        G, C = sk.forward_kinematics(q, jr)
+        pts = C[..., None, :] + np.einsum("...kij,mj->...kmi", G, axes)
+        return np.concatenate([C[..., None, :], pts], axis=-2)
+
+    eps = 1e-4
+    q = np.repeat(pose[None], sk.N_POSE + 1, axis=0)
+    q[1:] += eps * np.eye(sk.N_POSE)
+    m = markers(q)
+    jac = (m[1:] - m[0]).reshape(sk.N_POSE, sk.N_PARTS, -1) / eps  # (P, parts, 12)
+    dof_part = np.asarray(sk.DOF_PART)
+    out = []
+    for k in parts:
+        children = [c for c in range(sk.N_PARTS) if sk.PART_PARENTS[c] == k]
+        comp = np.flatnonzero(np.isin(dof_part, children))
+        others = [p for p in range(sk.N_PARTS) if p != k]
+        A = jac[comp][:, others].reshape(len(comp), -1).T  # (rows, comp)
+        for r in np.flatnonzero(dof_part == k):
+            b = -jac[r][others].ravel()
+            c, *_ = np.linalg.lstsq(A, b, rcond=None)
+            d = np.zeros(space.dim)
+            d[space.n_betas + r] = 1.0
+            d[space.n_betas + comp] = c
+            out.append(d)
+    return np.array(out).reshape(-1, space.dim)
+
+
+def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64, beta_map=None) -> Callable[[np.ndarray], np.ndarray]:
+    """``(N, D) -> (N,)``: meshes of the states (in chunks), then their likelihood costs.
+
+    beta_map : (B_model, B) or None, applied to the state's beta first (``lowres_beta_map``).
+    """
+
+    def costs(xs):
+        xs = np.atleast_2d(np.asarray(xs, dtype=np.float64))
+        out = np.empty(len(xs))
+        for s in range(0, len(xs), chunk):
+            b, p, t = space.split(xs[s:s + chunk])
+            if beta_map is not None:
+                b = b @ beta_map.T
+            out[s:s + chunk] = likelihood.costs(model.meshes(b, p, t))
+        return out
+
+    return costs
+
+
+def named_joints(model, beta, pose, translation) -> dict:
+    """Joint centres under the DESIGN.md names, ``{name: [x, y, z]}`` meters, world frame."""
+    j = np.asarray(model.joints(beta, pose, translation), dtype=np.float64)
+    names = list(getattr(model, "joint_names", []))
+    if isinstance(j, dict):  # pragma: no cover - alternative model API
+        return {k: np.asarray(v, float).tolist() for k, v in j.items() if k in JOINT_NAMES}
+    if all(n in names for n in JOINT_NAMES):
+        return {n: j[names.index(n)].tolist() for n in JOINT_NAMES}
+    return {str(n): j[i].tolist() for i, n in enumerate(names)}
+
+
+@dataclass
+class FrameFit:
+    """The outcome of :func:`fit_frame`: ``x`` (D,), ``vertices`` (V, 3) float32 at full resolution,
+    ``record`` (the JSON-ready dict, see :func:`fit_frame`)."""
+
+    x: np.ndarray
+    vertices: np.ndarray
+    record: dict = field(default_factory=dict)
+
+
+def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np.random.Generator,
+              config: FitConfig = FitConfig(), beta=None, frame: str = "", stages=None,
+              progress: Callable[[int], None] | None = None) -> FrameFit:
+    """Fit shape and pose to one frame.
+
+    Parameters
+    ----------
+    model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
+    likelihoods : (coarse, medium, fine) likelihood objects: coarse on the low-res faces at
+        ``config.coarse_scale``, medium on the low-res faces at scale 1, fine on the full faces
+        at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
+        serves all levels (and the full model is used everywhere).
+    init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.
+    rng : np.random.Generator.
+    beta : (B,) or None; if given the shape is fixed to it (``--shared-shape``).
+    stages : list of Stage or None (``default_stages``).
+    progress : callable(evaluations) or None.
+
+    Returns
+    -------
+    FrameFit, whose record holds format_version, frame, betas, pose, translation, joints, cost,
+    precision, recall, evaluations, seconds, history [[evaluations, cost, level], ...] (the
+    convergence curve), init_cost and refine details.
+    """
+    t0 = time.perf_counter()
+    space = body_space(model)
+    liks = list(likelihoods)
+    if len(liks) == 1:
+        liks = liks * 3
+    elif len(liks) == 2:
+        liks = [liks[0], liks[1], liks[1]]
+    low = getattr(model, "lowres", None)
+    bmap = lowres_beta_map(model) if low is not None else None
+    fns = {}
+
+    def level_cost(k):  # level k: 0 coarse (low mesh), 1 medium (low mesh), 2 fine (full mesh)
+        if k not in fns:
+            use_low = low is not None and k < 2 and liks[k] is not liks[2]
+            fns[k] = batch_cost(low if use_low else model, liks[k], space, beta_map=bmap if use_low else None)
+        return fns[k]
+
+    cost_fns = [level_cost(0), level_cost(1), level_cost(2)]
+    fixed = beta is not None
+    beta0 = np.zeros(space.n_betas) if beta is None else np.asarray(beta, dtype=np.float64).reshape(space.n_betas)
+    x0 = space.join(beta0, init_pose, init_translation)
+    lower, upper = space.lower.copy(), space.upper.copy()
+    if fixed:
+        sm = space.mask("shape")
+        lower[sm] = upper[sm] = beta0
+    std0 = initial_std(space, config)
+    grid_n = config.shape_grid ** 2 if (not fixed and config.shape_grid > 1) else 0
+    if stages is None:
+        # the budget covers the grid and the 3 scoring evaluations too
+        budget = max(int(config.evaluations) - grid_n - 3, 4 * config.particles)
+        stages, refine_budget = default_stages(space, replace(config, evaluations=budget), fixed_shape=fixed)
+    else:
+        refine_budget = int(round(config.evaluations * config.refine_fraction)) if config.refine else 0
+    prior_std = np.where(space.mask("shape"), np.concatenate([space.beta_std, np.zeros(space.dim - space.n_betas)]),
+                         np.inf)
+    if fixed:
+        prior_std = np.full(space.dim, np.inf)
+    init_cost = float(cost_fns[2](x0[None])[0])
+    extra = 1
+    if grid_n:
+        x0, _, n = shape_grid_search(cost_fns[0], space, x0, shape_directions(model), config.shape_grid_extent,
+                                     config.shape_grid)
+        extra += n
+    res = importance_search(cost_fns, x0, std0, lower, upper, stages, rng, prior_mean=np.zeros(space.dim),
+                            prior_std=prior_std, survival=config.survival, progress=progress)
+    evaluations = res.evaluations + extra
+    history = [[1, init_cost, 2]] + [[int(e) + extra, float(c), int(lv)] for e, c, lv in res.history]
+    x, cost = res.best, res.cost
+    if res.level != 1:
+        cost = float(cost_fns[1](x[None])[0])
+        evaluations += 1
+        history.append([evaluations, cost, 1])
+    refine_info = {"evaluations": 0, "gain": 0.0, "kept": False, "stopped": "off"}
+    if refine_budget > 0:
+        # the rate the stochastic search was achieving in its last stage, per evaluation
+        last = [h for h in history if h[2] == 1]
+        rate = max((last[0][1] - last[-1][1]) / max(last[-1][0] - last[0][0], 1), 0.0) if len(last) > 1 else 0.0
+        active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
+        steps = refine_steps(space)
+        dirs = compensated_directions(model, space, x) if config.compensated_moves else None
+        rr = pattern_search(cost_fns[1], x, cost, steps, lower, upper, refine_budget, active=active,
+                            min_steps=steps / 8.0, min_gain_per_evaluation=rate * config.refine_min_rate,
+                            directions=dirs, direction_steps=0.1, progress=progress)
+        for e, c in rr.history:
+            history.append([evaluations + e, float(c), 1])
+        evaluations += rr.evaluations
+        kept = rr.cost < cost
+        refine_info = {"evaluations": rr.evaluations, "gain": float(cost - rr.cost), "kept": bool(kept),
+                       "stopped": rr.stopped, "search_rate_per_evaluation": rate}
+        if kept:
+            x, cost = rr.x, rr.cost
+    search_cost = cost
+    # full resolution at the end: the cost of the result, and an optional short polish
+    cost = float(cost_fns[2](x[None])[0])
+    evaluations += 1
+    history.append([evaluations, cost, 2])
+    if config.full_refine > 0:
+        steps = refine_steps(space) / 4.0
+        active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
+        rr = pattern_search(cost_fns[2], x, cost, steps, lower, upper, int(config.full_refine), active=active,
+                            progress=progress)
+        for e, c in rr.history:
+            history.append([evaluations + e, float(c), 2])
+        evaluations += rr.evaluations
+        if rr.cost < cost:
+            x, cost = rr.x, rr.cost
+    b, p, t = space.split(x)
+    verts = np.asarray(model.mesh(b, p, t), dtype=np.float32)
+    pr = liks[2].precision_recall(verts)
+    record = {
+        "format_version": FORMAT_VERSION,
+        "frame": frame,
+        "betas": b.tolist(),
+        "pose": p.tolist(),
+        "pose_names": list(space.names[space.n_betas:space.n_betas + space.n_dof]),
+        "translation": t.tolist(),
+        "joints": named_joints(model, b, p, t),
+        "cost": float(cost),
+        "init_cost": init_cost,
+        "search_cost": float(search_cost),
+        "precision": float(pr.get("precision", np.nan)),
+        "recall": float(pr.get("recall", np.nan)),
+        "evaluations": int(evaluations),
+        "seconds": float(time.perf_counter() - t0),
+        "shared_shape": bool(fixed),
+        "refine": refine_info,
+        "history": history,
+    }
+    return FrameFit(x=x, vertices=verts, record=record)
