@@ -11,5 +11,7 @@ Modules
 - :mod:`scapecap.track.run`: :func:`track_take` (reads a take, writes ``track/``).
 - :mod:`scapecap.track.output`: ``cylinders.json`` layout, overlays, contact sheet.
 - :mod:`scapecap.track.synthetic`: camera ring and walking cylinder body for tests and benchmarks.
+- :mod:`scapecap.track.quality`: joint errors against a synthetic take's ``truth/subject.json``.
+- :mod:`scapecap.track.bench`: ``make bench`` rows (seconds per frame, 4 views).
 - The annealing itself is generic and lives in :mod:`scapecap.fit.anneal` (shared with the fit).
 """

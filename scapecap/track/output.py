@@ -12,7 +12,11 @@
                lost, skipped, hull_centroid, hull_height, evaluations, seconds, warnings}, ... ]
 
 Precision and recall are silhouette overlaps of the cylinder model (paper section 6.1), pooled
-over the views used, at full image resolution.
+over the views used, at full image resolution. ``initialized``: the frame was started by the
+automatic initialization (or ``--init``); ``lost``: the track was lost in this frame (the cost
+jumped or the pelvis left the visual hull) and re-initialized (``reinitialized``), or the frame
+could not be tracked at all (``skipped``: no usable view or no visual hull; pose, translation
+and joints are then null). ``views``: cameras whose masks were used.
 """
 
 from __future__ import annotations
