@@ -37,7 +37,7 @@ def test_body_proportions(body):
     assert 1.5 < body.height < 1.95
     lengths = dict(zip(sk.PART_NAMES, body.geometry.lengths))
     assert 0.3 < lengths["l_upper_leg"] < 0.55 and 0.2 < lengths["l_upper_arm"] < 0.4
-    np.testing.assert_allclose(body.geometry.radii[3], body.geometry.radii[6])  # left/right symmetric
+    np.testing.assert_allclose(body.geometry.radii[3], body.geometry.radii[6], atol=1e-5)  # left/right symmetric (float16 model storage)
     big = body.scaled(1.1)
     assert abs(big.height - 1.1 * body.height) < 1e-9
     np.testing.assert_allclose(big.geometry.radii, 1.1 * body.geometry.radii)
