@@ -52,7 +52,7 @@ def test_every_stage_chained_on_a_small_take(tmp_path):
     exported = {p.suffix for p in (take / "out" / "export").iterdir()}
     assert exported >= {".obj", ".ply", ".glb", ".bvh", ".csv"}
     # a second run keeps what is done
-    out = _cli("fit", take, "--views", 4, "--evaluations", 200, "--seed", 0)
+    _cli("fit", take, "--views", 4, "--evaluations", 200, "--seed", 0)
     assert np.allclose(json.loads(fits[0].read_text())["pose"], rec["pose"])
 
 

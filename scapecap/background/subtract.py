@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing
-import os
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -23,7 +21,7 @@ import numpy as np
 from scapecap.background.cleanup import clean_mask
 from scapecap.background.model import Classifier, Thresholds, estimate_noise_sigma, fit_background_model
 from scapecap.errors import InputError
-from scapecap.io.files import read_mask, write_json
+from scapecap.io.files import atomic_write_bytes, read_mask, write_json
 from scapecap.io.take import Take, image_header_wh
 
 FORMAT_VERSION = 1
@@ -64,7 +62,7 @@ class FrameResult:
 def write_mask(path, mask: np.ndarray) -> Path:
     """Write a 0/255 mask PNG atomically (temp file in the same folder, then rename).
 
-    Unlike :func:`scapecap.io.files.atomic_write_bytes` there is no fsync per file: an
+    Through :func:`scapecap.io.files.atomic_write_bytes` without fsync per file: an
     interrupted run can never leave a half-written mask under its final name, and a mask lost
     to a power cut is simply recomputed on the next (resumed) run. fsync per mask costs more
     than computing it.
@@ -73,31 +71,7 @@ def write_mask(path, mask: np.ndarray) -> Path:
     ok, buf = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise InputError(f"{path}: could not encode mask")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
-        os.chmod(tmp, _file_mode())  # mkstemp makes 0600 files; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
-def _file_mode() -> int:
-    if "mode" not in _MODE:
-        mask = os.umask(0)
-        os.umask(mask)
-        _MODE["mode"] = 0o666 & ~mask
-    return _MODE["mode"]
-
-
-_MODE: dict = {}
+    return atomic_write_bytes(path, buf.tobytes(), fsync=False)
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from scapecap.io.files import read_json, natural_key
+from scapecap.geometry.mesh import closest_points_on_triangles
+from scapecap.io.files import natural_key, read_json
 
 
 def sample_surface(vertices, faces, n: int, seed: int = 0) -> np.ndarray:
@@ -34,35 +35,10 @@ def sample_surface(vertices, faces, n: int, seed: int = 0) -> np.ndarray:
 
 
 def point_triangle_distance(p, a, b, c) -> np.ndarray:
-    """Distances (N,) from points p (N, 3) to triangles (a, b, c) (N, 3 each) (Ericson's
-    closest-point-on-triangle regions, vectorized)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = va + vb + vc
-        v = np.where(den != 0, vb / den, 0.0)
-        w = np.where(den != 0, vc / den, 0.0)
-        q = a + ab * v[:, None] + ac * w[:, None]  # interior
-        # edge regions
-        t_ab = np.clip(np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0), 0, 1)
-        t_ac = np.clip(np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0), 0, 1)
-        t_bc = np.clip(np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0), 0, 1)
-    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-    q = np.where(e_ab[:, None], a + ab * t_ab[:, None], q)
-    q = np.where(e_ac[:, None], a + ac * t_ac[:, None], q)
-    q = np.where(e_bc[:, None], b + (c - b) * t_bc[:, None], q)
-    q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
-    q = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, q)
-    q = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, q)
+    """Distances (N,) from points p (N, 3) to triangles (a, b, c) (N, 3 each), through
+    :func:`scapecap.geometry.mesh.closest_points_on_triangles`."""
+    w = closest_points_on_triangles(p, a, b, c)
+    q = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * c
     return np.linalg.norm(p - q, axis=1)
 
 

@@ -11,11 +11,10 @@ not depend on which other frames are fitted, nor on ``jobs``.
 
 from __future__ import annotations
 
-import io
 import multiprocessing as mp
 import time
 import zlib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 

@@ -112,7 +112,6 @@ class ToyModel:
 
     def joints(self, beta, pose, translation):
         """(15, 3) joint centres in ``joint_names`` order (rough, for the API)."""
-        s = self._shaped(beta)
         rest = {"pelvis": (0, 0, 0.9), "neck": (0, 0, 1.45), "head": (0, 0, 1.58),
                 "l_shoulder": (0.3, 0, 1.4), "r_shoulder": (-0.3, 0, 1.4), "l_elbow": (0.3, 0, 1.15),
                 "r_elbow": (-0.3, 0, 1.15), "l_wrist": (0.3, 0, 0.88), "r_wrist": (-0.3, 0, 0.88),

@@ -23,22 +23,10 @@ import struct
 
 import numpy as np
 
+from scapecap.geometry.mesh import check_mesh
+
 #: world (Z up) -> Y-up file axes: (x, y, z) -> (x, z, -y).
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-
-
-def _mesh_arrays(vertices, faces):
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"vertices must be (V, 3); got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"faces must be (F, 3); got {f.shape}")
-    if f.size and (not np.issubdtype(f.dtype, np.integer) or f.min() < 0 or f.max() >= len(v)):
-        raise ValueError(f"faces must be integer indices in [0, {len(v)}); got {f.dtype} in [{f.min()}, {f.max()}]")
-    if not np.isfinite(v).all():
-        raise ValueError("vertices must be finite; got NaN or inf")
-    return v, f.astype(np.int64)
 
 
 def _colors_u8(colors, n):
@@ -65,7 +53,7 @@ def ply_bytes(vertices, faces, colors=None) -> bytes:
     -------
     bytes
     """
-    v, f = _mesh_arrays(vertices, faces)
+    v, f = check_mesh(vertices, faces)
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     names = ["red", "green", "blue", "alpha"]
     c = None
@@ -90,7 +78,7 @@ def ply_bytes(vertices, faces, colors=None) -> bytes:
 
 def obj_bytes(vertices, faces) -> bytes:
     """Wavefront OBJ text (``v x y z`` in meters, world frame; ``f a b c`` 1-based), as UTF-8 bytes."""
-    v, f = _mesh_arrays(vertices, faces)
+    v, f = check_mesh(vertices, faces)
     out = io.StringIO()
     out.write("# scapecap: meters, world frame, +Z up\n")
     np.savetxt(out, v, fmt="v %.6f %.6f %.6f")
@@ -149,7 +137,7 @@ def glb_sequence_bytes(vertices_seq, faces, fps: float) -> bytes:
     seq = np.asarray(vertices_seq, dtype=np.float64)
     if seq.ndim != 3 or seq.shape[2] != 3 or seq.shape[0] < 1:
         raise ValueError(f"vertices_seq must be (T, V, 3) with T >= 1; got {seq.shape}")
-    _, f = _mesh_arrays(seq[0], faces)
+    _, f = check_mesh(seq[0], faces)
     if not np.isfinite(seq).all():
         raise ValueError("vertices_seq must be finite; got NaN or inf")
     if not fps > 0:

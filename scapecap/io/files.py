@@ -6,6 +6,7 @@ target, so an interrupted run never leaves a half-written file.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -21,16 +22,21 @@ from scapecap.errors import InputError
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, rename)."""
+def atomic_write_bytes(path, data: bytes, fsync: bool = True) -> Path:
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, rename).
+
+    ``fsync=False`` skips the flush to disk for many small, recomputable files (masks): an
+    interrupted run still never leaves a half-written file under the final name.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
@@ -42,8 +48,9 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     return path
 
 
+@functools.lru_cache(maxsize=1)
 def _umask() -> int:
-    mask = os.umask(0)
+    mask = os.umask(0)  # os.umask can only be read by setting it: do it once per process
     os.umask(mask)
     return mask
 

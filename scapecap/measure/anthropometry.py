@@ -17,18 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from scapecap.geometry.mesh import check_mesh
+
 #: Default body density, kg/m^3 (about that of water; lean tissue ~1060, fat ~900).
 DEFAULT_DENSITY = 1010.0
-
-
-def _check_mesh(vertices, faces):
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"vertices must be (V, 3); got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"faces must be (F, 3); got {f.shape}")
-    return v, f
 
 
 def height(vertices) -> float:
@@ -64,7 +56,7 @@ def crotch_height(vertices, center_x: float | None = None, band: float = 0.015, 
 
 def volume(vertices, faces) -> float:
     """Enclosed volume, m^3, of a closed mesh by the divergence theorem (orientation-free: abs)."""
-    v, f = _check_mesh(vertices, faces)
+    v, f = check_mesh(vertices, faces)
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     return float(abs(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
 
@@ -116,7 +108,7 @@ def section_loops(vertices, faces, z: float) -> list[np.ndarray]:
     from trimesh.intersections import mesh_plane
     import trimesh
 
-    v, f = _check_mesh(vertices, faces)
+    v, f = check_mesh(vertices, faces)
     mesh = trimesh.Trimesh(v, f, process=False)
     seg = mesh_plane(mesh, plane_normal=[0.0, 0.0, 1.0], plane_origin=[0.0, 0.0, float(z)])
     if len(seg) == 0:
@@ -166,7 +158,7 @@ def measure_tpose(vertices, faces, joints: dict, density: float = DEFAULT_DENSIT
     largest between the crotch + 3 cm and the hip joints + 15 %), volume_m3, mass_kg,
     watertight, and the heights used (``*_z_m``).
     """
-    v, f = _check_mesh(vertices, faces)
+    v, f = check_mesh(vertices, faces)
     j = {k: np.asarray(p, dtype=np.float64) for k, p in joints.items()}
     z0 = v[:, 2].min()
     hip_z = 0.5 * (j["l_hip"][2] + j["r_hip"][2])

@@ -19,7 +19,6 @@ interrupted run leaves no half-written take; every file inside is written atomic
 
 from __future__ import annotations
 
-import math
 import shutil
 import tempfile
 import time

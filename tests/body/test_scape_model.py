@@ -1,6 +1,5 @@
 """The shipped default SCAPE model (skipped when scapecap/data/scape_default.npz is missing)."""
 
-import json
 
 import numpy as np
 import pytest
