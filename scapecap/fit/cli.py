@@ -40,16 +40,18 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, part
     from scapecap.fit.run import fit_take, summary_table
 
     config = FitConfig(evaluations=evaluations, particles=particles, refine=not no_refine, a=a)
-    bar = tqdm(desc="fit", unit="frame", leave=True)
+    bar = tqdm(desc="fit", unit="frame", leave=True, delay=1.0)  # no bar for an input error at once
 
     def on_frame(frame, rec, err):
         bar.update(1)
         if err is not None:
             tqdm.write(f"frame {frame}: failed: {err}")
 
-    res = fit_take(take, out_dir, frames=frames, views=views, cameras=cameras, config=config, seed=seed, jobs=jobs,
-                   shared=shared_shape, force=force, model_path=model_path, track_path=track_path, on_frame=on_frame)
-    bar.close()
+    try:
+        res = fit_take(take, out_dir, frames=frames, views=views, cameras=cameras, config=config, seed=seed, jobs=jobs,
+                       shared=shared_shape, force=force, model_path=model_path, track_path=track_path, on_frame=on_frame)
+    finally:
+        bar.close()
     if res.skipped:
         click.echo(f"skipped {len(res.skipped)} frame(s) already fitted (use --force to refit)")
     if res.records:
