@@ -345,7 +345,9 @@ class ScapeModel:
             self._shape_slices.append((v0, v0 + len(vp)))
             v0 += len(vp)
         # all parts' per-vertex shape terms (sum Vp * 3, k+1) and the scatter onto vertices
-        self._shape_rhs = np.ascontiguousarray(np.concatenate(blocks).reshape(-1, k + 1)).astype(f32)
+        # stored transposed (k+1, sum Vp * 3), so that [1, beta] @ it is a contiguous (B, sum Vp, 3)
+        self._shape_rhs = np.ascontiguousarray(np.concatenate(blocks).reshape(-1, k + 1).T).astype(f32)
+        self._shape_part = np.repeat(np.arange(self.n_parts), [v1 - v0 for v0, v1 in self._shape_slices])
         vv = np.concatenate(verts)
         self._scatter = sp.csr_matrix((np.ones(len(vv), f32), (vv, np.arange(len(vv)))),
                                       shape=(self.n_vertices, len(vv)))
@@ -373,12 +375,15 @@ class ScapeModel:
         n = len(betas)
         f32 = np.float32
         rot_t = rotations.astype(f32).transpose(0, 1, 3, 2)  # R_p^T, for row vectors
-        b1 = np.concatenate([np.ones((n, 1)), betas], axis=1).astype(f32).T  # (k+1, B)
-        y = (self._shape_rhs @ b1).reshape(-1, 3, n).transpose(2, 0, 1)  # (B, sum Vp, 3) rows
-        yr = np.empty_like(y)
+        b1 = np.empty((n, self.n_betas + 1), f32)
+        b1[:, 0] = 1.0
+        b1[:, 1:] = betas
+        y = (b1 @ self._shape_rhs).reshape(n, -1, 3)  # (B, sum Vp, 3) rows, contiguous
+        yr = np.empty((len(self._shape_part), n, 3), f32)
         for p, (v0, v1) in enumerate(self._shape_slices):
-            np.matmul(y[:, v0:v1], rot_t[:, p], out=yr[:, v0:v1])  # row vectors: x^T R_p^T
-        rhs = (self._scatter @ yr.transpose(1, 0, 2).reshape(-1, 3 * n)).reshape(self.n_vertices, n, 3)
+            # row vectors: x^T R_p^T, written vertex-major for the scatter
+            np.matmul(y[:, v0:v1], rot_t[:, p], out=yr[v0:v1].transpose(1, 0, 2))
+        rhs = (self._scatter @ yr.reshape(-1, 3 * n)).reshape(self.n_vertices, n, 3)
         rhs = np.ascontiguousarray(rhs.transpose(1, 0, 2))
         na = len(self._active)
         if na == 0:
@@ -388,11 +393,16 @@ class ScapeModel:
             if a1 > a0:
                 off[:, :, a0:a1, :] = (f.astype(f32) @ c).reshape(n, 3, a1 - a0, 2)
         if np.any(betas):
-            d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, na, 1)
-            do = np.empty_like(off)
+            d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, 1, na)
+            # triangle index innermost (long vector loops): (B, 3, 2, Fa)
+            ot = np.ascontiguousarray(off.transpose(0, 1, 3, 2))
+            do = ot.copy()
+            tmp = np.empty_like(ot[:, 0])
             for i in range(3):  # (D o)_i = o_i + d_ij o_j
-                do[:, i] = off[:, i] + d[:, i, 0] * off[:, 0] + d[:, i, 1] * off[:, 1] + d[:, i, 2] * off[:, 2]
-            off = do
+                for j in range(3):
+                    np.multiply(d[:, i, j], ot[:, j], out=tmp)
+                    do[:, i] += tmp
+            off = np.ascontiguousarray(do.transpose(0, 1, 3, 2))
         e = np.empty_like(off)
         o2, e2 = off.reshape(n, 3, -1), e.reshape(n, 3, -1)
         rot = rotations.astype(f32)
