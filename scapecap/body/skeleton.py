@@ -312,12 +312,56 @@ def local_rotations(pose: np.ndarray) -> np.ndarray:
     pose = np.asarray(pose, dtype=np.float64)
     if pose.shape[-1:] != (N_POSE,):
         raise ValueError(f"pose must be (..., {N_POSE}); got {pose.shape}")
+    return _local_rotations(pose)
+
+
+def _dof_slots():
+    """(N_PARTS, S) indices into the DOFs (``N_POSE`` = identity pad) composing each part, in
+    table order, and the tree levels ``[(parts, parents), ...]`` (parents before children)."""
+    per = [[i for i in range(N_POSE) if DOF_PART[i] == k] for k in range(N_PARTS)]
+    n = max(len(x) for x in per)
+    slots = np.array([x + [N_POSE] * (n - len(x)) for x in per], dtype=np.int64)
+    depth = np.zeros(N_PARTS, dtype=np.int64)
+    for k in range(N_PARTS):
+        if PART_PARENTS[k] >= 0:
+            depth[k] = depth[PART_PARENTS[k]] + 1
+    levels = []
+    for d in range(1, int(depth.max()) + 1):
+        ks = np.nonzero(depth == d)[0]
+        levels.append((ks, PART_PARENTS[ks]))
+    return slots, levels
+
+
+_SLOTS, _LEVELS = _dof_slots()
+_ROOT = int(np.nonzero(PART_PARENTS < 0)[0][0])
+
+
+def _local_rotations(pose):
+    """`local_rotations` without input checks: ``L_k = R_1 R_2 ...`` of part k's DOFs in table
+    order, all parts at once (the missing factors are identities, which leave products exact)."""
     r = rodrigues(DOF_AXES, pose)  # (..., P, 3, 3)
-    out = np.broadcast_to(np.eye(3), pose.shape[:-1] + (N_PARTS, 3, 3)).copy()
-    for i in range(N_POSE):  # compose in table order: L_k = R_1 R_2 ...
-        k = DOF_PART[i]
-        out[..., k, :, :] = out[..., k, :, :] @ r[..., i, :, :]
+    r = np.concatenate([r, np.broadcast_to(np.eye(3), r.shape[:-3] + (1, 3, 3))], axis=-3)
+    out = r[..., _SLOTS[:, 0], :, :]
+    for s in range(1, _SLOTS.shape[1]):
+        out = out @ r[..., _SLOTS[:, s], :, :]
     return out
+
+
+def _forward_kinematics(pose, J, T):
+    """`forward_kinematics` without input checks; ``pose`` (..., P), ``J`` (..., 15, 3), ``T``
+    (..., 3) float64. One vectorized step per level of the kinematic tree."""
+    L = _local_rotations(pose)
+    batch = np.broadcast_shapes(pose.shape[:-1], J.shape[:-2], T.shape[:-1])
+    G = np.empty(batch + (N_PARTS, 3, 3))
+    C = np.empty(batch + (N_PARTS, 3))
+    G[..., _ROOT, :, :] = L[..., _ROOT, :, :]
+    C[..., _ROOT, :] = J[..., _ROOT, :] + T
+    for ks, ps in _LEVELS:
+        gp = G[..., ps, :, :]
+        G[..., ks, :, :] = gp @ L[..., ks, :, :]
+        # c'_k = c'_p + G_p (c_k - c_p)
+        C[..., ks, :] = C[..., ps, :] + (gp @ (J[..., ks, :] - J[..., ps, :])[..., None])[..., 0]
+    return G, C
 
 
 def forward_kinematics(pose, joints_rest, translation=None):
@@ -336,23 +380,7 @@ def forward_kinematics(pose, joints_rest, translation=None):
     joint_positions : (..., 15, 3) float64, posed part pivots c'_k, meters, world frame
     """
     pose, J, T = _check_pose(pose, joints_rest, translation)
-    L = local_rotations(pose)
-    batch = np.broadcast_shapes(pose.shape[:-1], J.shape[:-2], T.shape[:-1])
-    G = np.empty(batch + (N_PARTS, 3, 3))
-    C = np.empty(batch + (N_PARTS, 3))
-    L = np.broadcast_to(L, batch + (N_PARTS, 3, 3))
-    J = np.broadcast_to(J, batch + (N_PARTS, 3))
-    for k in range(N_PARTS):
-        p = PART_PARENTS[k]
-        if p < 0:
-            G[..., k, :, :] = L[..., k, :, :]
-            C[..., k, :] = J[..., k, :] + T
-        else:
-            G[..., k, :, :] = G[..., p, :, :] @ L[..., k, :, :]
-            # c'_k = c'_p + G_p (c_k - c_p)
-            C[..., k, :] = C[..., p, :] + np.einsum(
-                "...ij,...j->...i", G[..., p, :, :], J[..., k, :] - J[..., p, :])
-    return G, C
+    return _forward_kinematics(pose, J, T)
 
 
 def part_transforms(pose, joints_rest, translation=None):
