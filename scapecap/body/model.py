@@ -305,24 +305,44 @@ class ScapeModel:
         return self._rest_jreg0 + np.einsum("bk,kjc->bjc", b, self._rest_jregb) + off[:, None, :]
 
     def _synthesize(self, betas, poses, translations, chunk=16):
+        """Meshes ``(B, V, 3)`` float32 from checked float64 inputs (the fast path: no checks)."""
         n = len(betas)
-        out = np.empty((n, self.n_vertices, 3), dtype=np.float32)
+        nv = self.n_vertices
+        out = np.empty((n, nv, 3), dtype=np.float32)
         for s in range(0, n, chunk):
             b = betas[s : s + chunk]
+            m = len(b)
             jr = self.rest_joints(b)
             rot, joints = self.kinematics.forward_kinematics(poses[s : s + chunk], jr[:, : self.n_parts])
-            feats = scape.pose_features(rot, self.neighbors)
-            y = self._mesh_from_rotations(b, rot, feats)
+            flat = self._pose_features(rot)
+            x = self._solve_anchored(self._fast_rhs(b, rot, flat))  # (V-1, 3m), vertex 0 at 0
+            xt = x.T  # (3m, V-1), C-contiguous
             # rest centroid of the root part (affine in beta), moved by the root's rotation about
             # its pivot, plus the learned non-rigid offset (root frame, linear in its features)
             c_rest = self._place0 + b @ self._placeb + self._rest_offset + b @ self._rest_offset_basis.T
             local = c_rest - jr[:, self.root]
             if self._place_coef is not None and self._place_coef.shape[0]:
-                local = local + feats[self.root] @ self._place_coef
+                c0, c1 = self._feat_cuts[self.root]
+                local = local + flat[:, c0:c1] @ self._place_coef
             c_pose = np.einsum("bij,bj->bi", rot[:, self.root], local) + joints[:, self.root]
-            shift = c_pose + translations[s : s + chunk] - y[:, self._place_idx].mean(1)
-            out[s : s + chunk] = y + shift[:, None, :].astype(np.float32)
+            shift = c_pose + translations[s : s + chunk] - (xt @ self._place_w).reshape(m, 3)
+            shift = shift.astype(np.float32)
+            o = out[s : s + chunk]
+            o[:, 0] = shift
+            np.add(xt.reshape(m, 3, nv - 1).transpose(0, 2, 1), shift[:, None, :], out=o[:, 1:])
         return out
+
+    def _pose_features(self, rotations):
+        """All parts' pose features ``(B, sum n_p)`` float64, concatenated in part order (as
+        `scape.pose_features`; part p's are the columns ``_feat_cuts[p]``)."""
+        rel = np.swapaxes(rotations[:, self._feat_pp], -1, -2) @ rotations[:, self._feat_qq]
+        rel -= self._eye3
+        return rel.reshape(len(rotations), -1)
+
+    def _solve_anchored(self, rhs):
+        """Eq.-4 solve of a right-hand side ``(V, 3B)`` [vertex, (b, coord)]: the vertices but
+        vertex 0 (fixed at the origin), ``(V-1, 3B)`` float32."""
+        return self.solver._lu.solve(np.asfortranarray(rhs[1:]))
 
     def _prepare_fast_rhs(self):
         """Precompute the fused right-hand side of eq. 4 (see `_fast_rhs`)."""
@@ -362,10 +382,30 @@ class ScapeModel:
         self._basis_active = np.ascontiguousarray(
             basis[:, :, :, act].reshape(k, -1)).astype(f32)  # (k, 9 Fa)
         cols = np.stack([2 * act, 2 * act + 1], axis=1).ravel()
-        self._gt_active = self.solver.gt[:, cols].tocsr()  # (V, 2 Fa)
+        # one operator for both terms: [scatter of the rotated shape rows | G^T of the active edges]
+        self._gt_all = sp.hstack([self._scatter, self.solver.gt[:, cols]]).tocsr().astype(f32)
+        # the regression maps with their columns reordered (coord, triangle, edge) -> (coord,
+        # edge, triangle), for offsets with the triangle index innermost
+        self._coefs_t = []
+        for (a0, a1), c in zip(self._active_slices, self._coefs):
+            m = a1 - a0
+            if c.shape[1] != 6 * m:
+                raise InputError(f"model file: pose regression block of {c.shape[1]} columns for {m} triangles")
+            self._coefs_t.append(np.ascontiguousarray(
+                c.reshape(-1, 3, m, 2).transpose(0, 1, 3, 2).reshape(c.shape[0], 6 * m)))
+        # pose features: all (part, neighbour) pairs at once, split by column ranges
+        self._feat_pp = np.array([p for p, nb in enumerate(self.neighbors) for _ in nb], dtype=np.int64)
+        self._feat_qq = np.array([q for nb in self.neighbors for q in nb], dtype=np.int64)
+        ends = np.cumsum([9 * len(nb) for nb in self.neighbors])
+        self._feat_cuts = [(int(e - 9 * len(nb)), int(e)) for e, nb in zip(ends, self.neighbors)]
+        self._eye3 = np.eye(3)
+        # placement: mean of the solved vertices _place_idx (vertex 0, fixed at 0, is not solved)
+        w = np.bincount(self._place_idx, minlength=self.n_vertices).astype(np.float32)
+        self._place_w = w[1:] / np.float32(len(self._place_idx))
 
     def _fast_rhs(self, betas, rotations, feats):
-        """``G^T e`` of eq. 4 ``(B, V, 3)``, fused.
+        """``G^T e`` of eq. 4 ``(V, 3B)`` float32 [vertex, (b, coord)], fused; ``feats`` from
+        `_pose_features`.
 
         With ``Q dx = dx + o`` (o the pose regression, zero off the active triangles), each
         part's contribution splits into the shape term ``G_p^T (R_p D dx)``, which is affine in
@@ -374,49 +414,43 @@ class ScapeModel:
         """
         n = len(betas)
         f32 = np.float32
-        rot_t = rotations.astype(f32).transpose(0, 1, 3, 2)  # R_p^T, for row vectors
+        r32 = rotations.astype(f32)
+        rot_t = r32.transpose(0, 1, 3, 2)  # R_p^T, for row vectors
         b1 = np.empty((n, self.n_betas + 1), f32)
         b1[:, 0] = 1.0
         b1[:, 1:] = betas
         y = (b1 @ self._shape_rhs).reshape(n, -1, 3)  # (B, sum Vp, 3) rows, contiguous
-        yr = np.empty((len(self._shape_part), n, 3), f32)
+        nr, na = len(self._shape_part), len(self._active)
+        buf = np.empty((nr + 2 * na, n, 3), f32)  # operands of _gt_all, [row, (b, coord)]
         for p, (v0, v1) in enumerate(self._shape_slices):
-            # row vectors: x^T R_p^T, written vertex-major for the scatter
-            np.matmul(y[:, v0:v1], rot_t[:, p], out=yr[v0:v1].transpose(1, 0, 2))
-        rhs = (self._scatter @ yr.reshape(-1, 3 * n)).reshape(self.n_vertices, n, 3)
-        rhs = np.ascontiguousarray(rhs.transpose(1, 0, 2))
-        na = len(self._active)
-        if na == 0:
-            return rhs
-        off = np.empty((n, 3, na, 2), f32)
-        for (a0, a1), f, c in zip(self._active_slices, feats, self._coefs):
-            if a1 > a0:
-                off[:, :, a0:a1, :] = (f.astype(f32) @ c).reshape(n, 3, a1 - a0, 2)
-        if np.any(betas):
-            d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, 1, na)
-            # triangle index innermost (long vector loops): (B, 3, 2, Fa)
-            ot = np.ascontiguousarray(off.transpose(0, 1, 3, 2))
-            do = ot.copy()
-            tmp = np.empty_like(ot[:, 0])
-            for i in range(3):  # (D o)_i = o_i + d_ij o_j
-                for j in range(3):
-                    np.multiply(d[:, i, j], ot[:, j], out=tmp)
-                    do[:, i] += tmp
-            off = np.ascontiguousarray(do.transpose(0, 1, 3, 2))
-        e = np.empty_like(off)
-        o2, e2 = off.reshape(n, 3, -1), e.reshape(n, 3, -1)
-        rot = rotations.astype(f32)
-        for p, (a0, a1) in enumerate(self._active_slices):
-            if a1 > a0:
-                np.matmul(rot[:, p], o2[:, :, 2 * a0 : 2 * a1], out=e2[:, :, 2 * a0 : 2 * a1])
-        rhs += (self._gt_active @ e2.reshape(n * 3, -1).T).reshape(self.n_vertices, n, 3).transpose(1, 0, 2)
-        return rhs
+            np.matmul(y[:, v0:v1], rot_t[:, p], out=buf[v0:v1].transpose(1, 0, 2))  # x^T R_p^T
+        if na:
+            f = feats.astype(f32)
+            # pose offsets o, triangle index innermost (long vector loops): (B, 3, 2, Fa)
+            off = np.empty((n, 3, 2, na), f32)
+            for (a0, a1), (c0, c1), c in zip(self._active_slices, self._feat_cuts, self._coefs_t):
+                if a1 > a0:
+                    off[:, :, :, a0:a1] = (f[:, c0:c1] @ c).reshape(n, 3, 2, a1 - a0)
+            if np.any(betas):  # D o = o + d o
+                d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, na)
+                off += np.einsum("bijt,bjet->biet", d, off)
+            eb = buf[nr:].reshape(na, 2, n, 3)  # R_p D o, rows (triangle, edge)
+            for p, (a0, a1) in enumerate(self._active_slices):
+                if a1 > a0:
+                    np.matmul(r32[:, p, None], off[:, :, :, a0:a1].transpose(0, 2, 1, 3),
+                              out=eb[a0:a1].transpose(2, 1, 3, 0))
+        else:
+            buf = buf[:nr]
+            return self._gt_all[:, :nr] @ buf.reshape(nr, 3 * n)
+        return self._gt_all @ buf.reshape(-1, 3 * n)
 
-    def _mesh_from_rotations(self, betas, rotations, feats=None):
+    def _mesh_from_rotations(self, betas, rotations):
         """Anchored eq.-4 solution ``(B, V, 3)`` for shapes ``(B, k)`` and part rotations."""
-        if feats is None:
-            feats = scape.pose_features(rotations, self.neighbors)
-        return self.solver.solve_normal(self._fast_rhs(betas, rotations, feats))
+        n = len(betas)
+        x = self._solve_anchored(self._fast_rhs(betas, rotations, self._pose_features(rotations)))
+        out = np.zeros((n, self.n_vertices, 3), np.float32)
+        out[:, 1:] = x.T.reshape(n, 3, -1).transpose(0, 2, 1)
+        return out
 
     def _mesh_from_rotations_reference(self, betas, rotations, feats=None):
         """Unfused version of `_mesh_from_rotations` (edges of eq. 1, then ``G^T``); for tests."""

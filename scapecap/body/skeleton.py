@@ -336,10 +336,26 @@ _SLOTS, _LEVELS = _dof_slots()
 _ROOT = int(np.nonzero(PART_PARENTS < 0)[0][0])
 
 
+def _axis_matrices():
+    """Cross-product matrix ``K`` of every DOF axis and its square, (P, 3, 3) each (as `rodrigues`
+    builds them)."""
+    k = np.zeros((N_POSE, 3, 3))
+    a = DOF_AXES
+    k[:, 0, 1], k[:, 0, 2] = -a[:, 2], a[:, 1]
+    k[:, 1, 0], k[:, 1, 2] = a[:, 2], -a[:, 0]
+    k[:, 2, 0], k[:, 2, 1] = -a[:, 1], a[:, 0]
+    return k, k @ k
+
+
+_K, _K2 = _axis_matrices()
+_EYE = np.eye(3)
+
+
 def _local_rotations(pose):
     """`local_rotations` without input checks: ``L_k = R_1 R_2 ...`` of part k's DOFs in table
     order, all parts at once (the missing factors are identities, which leave products exact)."""
-    r = rodrigues(DOF_AXES, pose)  # (..., P, 3, 3)
+    th = pose[..., None, None]
+    r = _EYE + np.sin(th) * _K + (1 - np.cos(th)) * _K2  # rodrigues(DOF_AXES, pose)
     r = np.concatenate([r, np.broadcast_to(np.eye(3), r.shape[:-3] + (1, 3, 3))], axis=-3)
     out = r[..., _SLOTS[:, 0], :, :]
     for s in range(1, _SLOTS.shape[1]):
