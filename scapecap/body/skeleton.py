@@ -316,24 +316,32 @@ def local_rotations(pose: np.ndarray) -> np.ndarray:
 
 
 def _dof_slots():
-    """(N_PARTS, S) indices into the DOFs (``N_POSE`` = identity pad) composing each part, in
-    table order, and the tree levels ``[(parts, parents), ...]`` (parents before children)."""
+    """Index tables of the vectorized kinematics.
+
+    Returns ``slots`` (N_PARTS, S): the DOFs composing each part's local rotation in table order
+    (``N_POSE`` pads with the identity); ``paths`` (N_PARTS, D): the parts from the root down to
+    each part (``N_PARTS`` pads, at the end, with the identity); ``nonroot`` and their parents.
+    """
     per = [[i for i in range(N_POSE) if DOF_PART[i] == k] for k in range(N_PARTS)]
     n = max(len(x) for x in per)
     slots = np.array([x + [N_POSE] * (n - len(x)) for x in per], dtype=np.int64)
-    depth = np.zeros(N_PARTS, dtype=np.int64)
+    chains = []
     for k in range(N_PARTS):
-        if PART_PARENTS[k] >= 0:
-            depth[k] = depth[PART_PARENTS[k]] + 1
-    levels = []
-    for d in range(1, int(depth.max()) + 1):
-        ks = np.nonzero(depth == d)[0]
-        levels.append((ks, PART_PARENTS[ks]))
-    return slots, levels
+        c = [k]
+        while PART_PARENTS[c[0]] >= 0:
+            c.insert(0, int(PART_PARENTS[c[0]]))
+        chains.append(c)
+    d = max(len(c) for c in chains)
+    paths = np.array([c + [N_PARTS] * (d - len(c)) for c in chains], dtype=np.int64)
+    nonroot = np.nonzero(PART_PARENTS >= 0)[0]
+    return slots, paths, nonroot, PART_PARENTS[nonroot]
 
 
-_SLOTS, _LEVELS = _dof_slots()
+_SLOTS, _PATHS, _NONROOT, _NONROOT_PARENT = _dof_slots()
 _ROOT = int(np.nonzero(PART_PARENTS < 0)[0][0])
+# the offsets summed into each posed pivot: those of the non-root parts on its path (last = 0)
+_OFFSET_PATHS = np.array([[int(np.nonzero(_NONROOT == q)[0][0]) if q < N_PARTS and q != _ROOT
+                           else len(_NONROOT) for q in row] for row in _PATHS], dtype=np.int64)
 
 
 def _axis_matrices():
@@ -365,18 +373,23 @@ def _local_rotations(pose):
 
 def _forward_kinematics(pose, J, T):
     """`forward_kinematics` without input checks; ``pose`` (..., P), ``J`` (..., 15, 3), ``T``
-    (..., 3) float64. One vectorized step per level of the kinematic tree."""
+    (..., 3) float64.
+
+    ``G_k`` is the product of the local rotations on the path from the root to k, multiplied
+    left to right as the recursion ``G_k = G_parent L_k`` does (identity pads at the end keep it
+    exact); ``c'_k`` the root pivot plus the sum over the path of ``G_parent (c_q - c_parent)``.
+    """
     L = _local_rotations(pose)
-    batch = np.broadcast_shapes(pose.shape[:-1], J.shape[:-2], T.shape[:-1])
-    G = np.empty(batch + (N_PARTS, 3, 3))
-    C = np.empty(batch + (N_PARTS, 3))
-    G[..., _ROOT, :, :] = L[..., _ROOT, :, :]
-    C[..., _ROOT, :] = J[..., _ROOT, :] + T
-    for ks, ps in _LEVELS:
-        gp = G[..., ps, :, :]
-        G[..., ks, :, :] = gp @ L[..., ks, :, :]
-        # c'_k = c'_p + G_p (c_k - c_p)
-        C[..., ks, :] = C[..., ps, :] + (gp @ (J[..., ks, :] - J[..., ps, :])[..., None])[..., 0]
+    L = np.concatenate([L, np.broadcast_to(_EYE, L.shape[:-3] + (1, 3, 3))], axis=-3)
+    G = L[..., _PATHS[:, 0], :, :]
+    for s in range(1, _PATHS.shape[1]):
+        G = G @ L[..., _PATHS[:, s], :, :]
+    d = J[..., _NONROOT, :] - J[..., _NONROOT_PARENT, :]
+    off = (G[..., _NONROOT_PARENT, :, :] @ d[..., None])[..., 0]  # (..., 14, 3)
+    off = np.concatenate([off, np.zeros(off.shape[:-2] + (1, 3))], axis=-2)
+    C = (J[..., _ROOT, :] + T)[..., None, :] + off[..., _OFFSET_PATHS, :].sum(axis=-2)
+    if G.shape[:-3] != C.shape[:-2]:  # batch dimensions from the joints or translation only
+        G = np.broadcast_to(G, C.shape[:-2] + (N_PARTS, 3, 3)).copy()
     return G, C
 
 
