@@ -304,9 +304,15 @@ class ScapeModel:
         off = self._rest_offset + b @ self._rest_offset_basis.T  # (B,3)
         return self._rest_jreg0 + np.einsum("bk,kjc->bjc", b, self._rest_jregb) + off[:, None, :]
 
-    def _synthesize(self, betas, poses, translations, chunk=16):
-        """Meshes ``(B, V, 3)`` float32 from checked float64 inputs (the fast path: no checks)."""
+    def _synthesize(self, betas, poses, translations, chunk=None):
+        """Meshes ``(B, V, 3)`` float32 from checked float64 inputs (the fast path: no checks).
+
+        Batches go in chunks of ``chunk`` hypotheses (default: about 120k vertices a chunk, at
+        most 32, which keeps the working arrays in cache: 8 at full and 32 at low resolution).
+        """
         n = len(betas)
+        if chunk is None:
+            chunk = max(1, min(32, 120_000 // self.n_vertices))
         nv = self.n_vertices
         out = np.empty((n, nv, 3), dtype=np.float32)
         for s in range(0, n, chunk):
