@@ -350,6 +350,8 @@ class ScapeModel:
         vertex 0 (fixed at the origin), ``(V-1, 3B)`` float32."""
         return self.solver._lu.solve(np.asfortranarray(rhs[1:]))
 
+    _ROW_BLOCK = 32  # rows of the shape term rotated together (see _prepare_fast_rhs)
+
     def _prepare_fast_rhs(self):
         """Precompute the fused right-hand side of eq. 4 (see `_fast_rhs`)."""
         f32 = np.float32
@@ -372,11 +374,27 @@ class ScapeModel:
             v0 += len(vp)
         # all parts' per-vertex shape terms (sum Vp * 3, k+1) and the scatter onto vertices
         # stored transposed (k+1, sum Vp * 3), so that [1, beta] @ it is a contiguous (B, sum Vp, 3)
-        self._shape_rhs = np.ascontiguousarray(np.concatenate(blocks).reshape(-1, k + 1).T).astype(f32)
-        self._shape_part = np.repeat(np.arange(self.n_parts), [v1 - v0 for v0, v1 in self._shape_slices])
+        # The rows go in blocks of _ROW_BLOCK rows of one part each (zero rows pad each part's
+        # last block), so that one batched matmul rotates all of them.
+        rb = self._ROW_BLOCK
+        pos, block_part, nb = [], [], 0
+        self._padded_slices = []
+        for p, (v0, v1) in enumerate(self._shape_slices):
+            m = -(-(v1 - v0) // rb)
+            pos.append(nb * rb + np.arange(v1 - v0))
+            self._padded_slices.append((nb * rb, nb * rb + v1 - v0))
+            block_part += [p] * m
+            nb += m
+        pos = np.concatenate(pos) if pos else np.zeros(0, np.int64)
+        self._block_part = np.asarray(block_part, dtype=np.int64)
+        rows = np.concatenate(blocks).reshape(-1, 3, k + 1)  # (sum Vp, 3, k+1)
+        padded = np.zeros((nb * rb, 3, k + 1))
+        padded[pos] = rows
+        self._shape_rhs = np.ascontiguousarray(padded.reshape(-1, k + 1).T).astype(f32)
+        self._n_rows = nb * rb
         vv = np.concatenate(verts)
-        self._scatter = sp.csr_matrix((np.ones(len(vv), f32), (vv, np.arange(len(vv)))),
-                                      shape=(self.n_vertices, len(vv)))
+        self._scatter = sp.csr_matrix((np.ones(len(vv), f32), (vv, pos)),
+                                      shape=(self.n_vertices, nb * rb))
         # pose offsets on the active triangles: gathered basis, edge operator
         act = np.concatenate([np.arange(s, t) for s, t in self._pslices]) if self._pslices else np.zeros(0, int)
         self._active = act
@@ -425,11 +443,16 @@ class ScapeModel:
         b1 = np.empty((n, self.n_betas + 1), f32)
         b1[:, 0] = 1.0
         b1[:, 1:] = betas
-        y = (b1 @ self._shape_rhs).reshape(n, -1, 3)  # (B, sum Vp, 3) rows, contiguous
-        nr, na = len(self._shape_part), len(self._active)
+        rb, nbk = self._ROW_BLOCK, len(self._block_part)
+        y = (b1 @ self._shape_rhs).reshape(n, nbk, rb, 3)  # rows in blocks of one part each
+        nr, na = self._n_rows, len(self._active)
         buf = np.empty((nr + 2 * na, n, 3), f32)  # operands of _gt_all, [row, (b, coord)]
-        for p, (v0, v1) in enumerate(self._shape_slices):
-            np.matmul(y[:, v0:v1], rot_t[:, p], out=buf[v0:v1].transpose(1, 0, 2))  # x^T R_p^T
+        if n == 1:  # one call for all rows (x^T R_p^T); the padding rows are never read
+            np.matmul(y, rot_t[:, self._block_part], out=buf[:nr].reshape(nbk, rb, n, 3).transpose(2, 0, 1, 3))
+        else:  # part by part: larger products, no gathered rotations
+            y = y.reshape(n, nr, 3)
+            for p, (v0, v1) in enumerate(self._padded_slices):
+                np.matmul(y[:, v0:v1], rot_t[:, p], out=buf[v0:v1].transpose(1, 0, 2))
         if na:
             f = feats.astype(f32)
             # pose offsets o, triangle index innermost (long vector loops): (B, 3, 2, Fa)
