@@ -408,15 +408,15 @@ class ScapeModel:
         cols = np.stack([2 * act, 2 * act + 1], axis=1).ravel()
         # one operator for both terms: [scatter of the rotated shape rows | G^T of the active edges]
         self._gt_all = sp.hstack([self._scatter, self.solver.gt[:, cols]]).tocsr().astype(f32)
-        # the regression maps with their columns reordered (coord, triangle, edge) -> (coord,
-        # edge, triangle), for offsets with the triangle index innermost
+        # the regression maps with their columns reordered (coord, triangle, edge) -> (edge,
+        # coord, triangle), for offsets with the triangle index innermost
         self._coefs_t = []
         for (a0, a1), c in zip(self._active_slices, self._coefs):
             m = a1 - a0
             if c.shape[1] != 6 * m:
                 raise InputError(f"model file: pose regression block of {c.shape[1]} columns for {m} triangles")
             self._coefs_t.append(np.ascontiguousarray(
-                c.reshape(-1, 3, m, 2).transpose(0, 1, 3, 2).reshape(c.shape[0], 6 * m)))
+                c.reshape(-1, 3, m, 2).transpose(0, 3, 1, 2).reshape(c.shape[0], 6 * m)))
         # pose features: all (part, neighbour) pairs at once, split by column ranges
         self._feat_pp = np.array([p for p, nb in enumerate(self.neighbors) for _ in nb], dtype=np.int64)
         self._feat_qq = np.array([q for nb in self.neighbors for q in nb], dtype=np.int64)
@@ -455,19 +455,19 @@ class ScapeModel:
                 np.matmul(y[:, v0:v1], rot_t[:, p], out=buf[v0:v1].transpose(1, 0, 2))
         if na:
             f = feats.astype(f32)
-            # pose offsets o, triangle index innermost (long vector loops): (B, 3, 2, Fa)
-            off = np.empty((n, 3, 2, na), f32)
+            # pose offsets o, (B, edge, coord, Fa): triangle index innermost (long vector loops)
+            off = np.empty((n, 2, 3, na), f32)
             for (a0, a1), (c0, c1), c in zip(self._active_slices, self._feat_cuts, self._coefs_t):
                 if a1 > a0:
-                    off[:, :, :, a0:a1] = (f[:, c0:c1] @ c).reshape(n, 3, 2, a1 - a0)
+                    off[:, :, :, a0:a1] = (f[:, c0:c1] @ c).reshape(n, 2, 3, a1 - a0)
             if np.any(betas):  # D o = o + d o
                 d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, na)
-                off += np.einsum("bijt,bjet->biet", d, off)
-            eb = buf[nr:].reshape(na, 2, n, 3)  # R_p D o, rows (triangle, edge)
+                off += np.einsum("bijt,bejt->beit", d, off)
+            e = np.empty_like(off)  # R_p D o
             for p, (a0, a1) in enumerate(self._active_slices):
                 if a1 > a0:
-                    np.matmul(r32[:, p, None], off[:, :, :, a0:a1].transpose(0, 2, 1, 3),
-                              out=eb[a0:a1].transpose(2, 1, 3, 0))
+                    np.matmul(r32[:, p, None], off[:, :, :, a0:a1], out=e[:, :, :, a0:a1])
+            np.copyto(buf[nr:].reshape(na, 2, n, 3), e.transpose(3, 1, 0, 2))  # rows (triangle, edge)
         else:
             buf = buf[:nr]
             return self._gt_all[:, :nr] @ buf.reshape(nr, 3 * n)
