@@ -222,6 +222,7 @@ class ScapeModel:
         self._place_coef = (np.asarray(a["place_coef"], dtype=np.float64) if "place_coef" in a
                             else None)  # (n_features_root, 3)
         self._prepare_fast_rhs()
+        self._shape_cache = None
         self._rest_jreg0 = self.joint_regressor @ self._rest0
         self._rest_jregb = np.stack([self.joint_regressor @ yk for yk in self._rest_basis])
         self.n_dof = int(self.kinematics.n_dof)
@@ -440,11 +441,9 @@ class ScapeModel:
         f32 = np.float32
         r32 = rotations.astype(f32)
         rot_t = r32.transpose(0, 1, 3, 2)  # R_p^T, for row vectors
-        b1 = np.empty((n, self.n_betas + 1), f32)
-        b1[:, 0] = 1.0
-        b1[:, 1:] = betas
+        y, d = self._shape_terms(betas)
         rb, nbk = self._ROW_BLOCK, len(self._block_part)
-        y = (b1 @ self._shape_rhs).reshape(n, nbk, rb, 3)  # rows in blocks of one part each
+        y = y.reshape(n, nbk, rb, 3)  # rows in blocks of one part each
         nr, na = self._n_rows, len(self._active)
         buf = np.empty((nr + 2 * na, n, 3), f32)  # operands of _gt_all, [row, (b, coord)]
         if n == 1:  # one call for all rows (x^T R_p^T); the padding rows are never read
@@ -460,9 +459,8 @@ class ScapeModel:
             for (a0, a1), (c0, c1), c in zip(self._active_slices, self._feat_cuts, self._coefs_t):
                 if a1 > a0:
                     off[:, :, :, a0:a1] = (f[:, c0:c1] @ c).reshape(n, 2, 3, a1 - a0)
-            if np.any(betas):  # D o = o + d o
-                d = (betas.astype(f32) @ self._basis_active).reshape(n, 3, 3, na)
-                off += np.einsum("bijt,bejt->beit", d, off)
+            if d is not None:  # D o = o + d o
+                off += np.einsum("bijt,bejt->beit", d.reshape(n, 3, 3, na), off)
             e = np.empty_like(off)  # R_p D o
             for p, (a0, a1) in enumerate(self._active_slices):
                 if a1 > a0:
@@ -472,6 +470,26 @@ class ScapeModel:
             buf = buf[:nr]
             return self._gt_all[:, :nr] @ buf.reshape(nr, 3 * n)
         return self._gt_all @ buf.reshape(-1, 3 * n)
+
+    def _shape_terms(self, betas):
+        """The beta-only factors of `_fast_rhs`: the shape rows ``[1, beta] S`` (B, rows * 3) and
+        the shape deformations ``D - I`` of the active triangles (B, 9 Fa), or None for beta = 0.
+
+        The last result is kept: consecutive calls with the same betas (a pose search with the
+        shape fixed) reuse it. The cache is a tuple replaced as a whole (safe across threads).
+        """
+        key = (betas.shape, betas.dtype.str, betas.tobytes())
+        hit = self._shape_cache
+        if hit is not None and hit[0] == key:
+            return hit[1], hit[2]
+        f32 = np.float32
+        b1 = np.empty((len(betas), self.n_betas + 1), f32)
+        b1[:, 0] = 1.0
+        b1[:, 1:] = betas
+        y = b1 @ self._shape_rhs
+        d = betas.astype(f32) @ self._basis_active if len(self._active) and np.any(betas) else None
+        self._shape_cache = (key, y, d)
+        return y, d
 
     def _mesh_from_rotations(self, betas, rotations):
         """Anchored eq.-4 solution ``(B, V, 3)`` for shapes ``(B, k)`` and part rotations."""

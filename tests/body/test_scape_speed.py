@@ -92,3 +92,28 @@ def test_fast_synthesis_matches_reference_default_model():
         assert np.abs(one - ref[4]).max() < 1e-5
         # chunking does not change the result
         np.testing.assert_allclose(m._synthesize(b, q, t, chunk=3), got, atol=1e-6)
+
+
+@pytest.mark.skipif(not DEFAULT_PATH.is_file(), reason="default model not built (make model)")
+def test_repeated_betas_reuse_shape_terms_exactly():
+    m = ScapeModel.load().lowres
+    rng = np.random.default_rng(4)
+    lim = m.pose_limits
+    b = rng.normal(size=m.n_betas) * m.beta_std
+    q = rng.uniform(lim[:, 0], lim[:, 1], (3, m.n_dof))
+    t = np.zeros(3)
+    first = [m.mesh(b, qi, t) for qi in q]  # the 2nd and 3rd calls hit the cache
+    assert m._shape_cache is not None
+    for qi, got in zip(q, first):
+        m._shape_cache = None
+        np.testing.assert_array_equal(m.mesh(b, qi, t), got)
+        ref = _reference_meshes(m, b[None], qi[None], t[None])[0]
+        assert np.abs(got - ref).max() < 1e-5
+    # a different beta (same shape of input) is not served from the cache
+    b2 = b.copy()
+    b2[0] += 1.0
+    m._shape_cache = None
+    fresh = m.mesh(b2, q[0], t)
+    m.mesh(b, q[0], t)
+    np.testing.assert_array_equal(m.mesh(b2, q[0], t), fresh)
+    assert np.abs(fresh - first[0]).max() > 1e-3
