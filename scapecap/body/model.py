@@ -483,11 +483,17 @@ class ScapeModel:
         if hit is not None and hit[0] == key:
             return hit[1], hit[2]
         f32 = np.float32
-        b1 = np.empty((len(betas), self.n_betas + 1), f32)
+        n = len(betas)
+        same = n > 1 and bool((betas == betas[:1]).all())  # one shape for the whole batch
+        bb = betas[:1] if same else betas
+        b1 = np.empty((len(bb), self.n_betas + 1), f32)
         b1[:, 0] = 1.0
-        b1[:, 1:] = betas
+        b1[:, 1:] = bb
         y = b1 @ self._shape_rhs
-        d = betas.astype(f32) @ self._basis_active if len(self._active) and np.any(betas) else None
+        d = bb.astype(f32) @ self._basis_active if len(self._active) and np.any(bb) else None
+        if same:  # read-only broadcast views
+            y = np.broadcast_to(y, (n, y.shape[1]))
+            d = None if d is None else np.broadcast_to(d, (n, d.shape[1]))
         self._shape_cache = (key, y, d)
         return y, d
 

@@ -117,3 +117,21 @@ def test_repeated_betas_reuse_shape_terms_exactly():
     m.mesh(b, q[0], t)
     np.testing.assert_array_equal(m.mesh(b2, q[0], t), fresh)
     assert np.abs(fresh - first[0]).max() > 1e-3
+
+
+@pytest.mark.skipif(not DEFAULT_PATH.is_file(), reason="default model not built (make model)")
+def test_batch_with_one_shape_matches_reference():
+    model = ScapeModel.load()
+    rng = np.random.default_rng(5)
+    for m in (model, model.lowres):
+        lim = m.pose_limits
+        n = 10
+        b = np.repeat(rng.normal(size=(1, m.n_betas)) * m.beta_std, n, axis=0)
+        q = rng.uniform(lim[:, 0], lim[:, 1], (n, m.n_dof))
+        t = rng.normal(size=(n, 3))
+        m._shape_cache = None
+        got = m.meshes(b, q, t)
+        assert np.abs(got - _reference_meshes(m, b, q, t)).max() < 1e-5
+        # the same as the meshes one by one
+        for i in (0, n - 1):
+            np.testing.assert_allclose(m.mesh(b[i], q[i], t[i]), got[i], atol=1e-6)
