@@ -3,10 +3,12 @@
 On a toy take (4 cameras, 640x480, shadows, noise, flicker; :mod:`scapecap.background.toy`)
 and, when the ``synth`` stage is installed, on a take made by ``scapecap synth``. MOG2 is run
 as ``--method mog2`` does (its variance floor set to the estimated sensor noise, the plate fed
-first, the same clean-up) and once with OpenCV's default variance floor. Timings are
-wall clock over the whole stage (worker start-up, PNG decoding and mask writing included) with
-2 worker processes; the machine's load average is reported alongside, since other processes
-on a shared box slow it down. The CPU-bound rate (2 cores divided by the CPU seconds spent per
+first, the same clean-up) and once with OpenCV's default variance floor. The throughput rows
+are wall clock of ``python -m scapecap subtract-background TAKE --force --jobs 2`` in a fresh
+process (Python start-up, imports, checks, worker start-up, model building, PNG decoding,
+scoring against the truth, mask writing and the summary included), and once more without its
+fixed cost (the run on one frame per camera subtracted); the machine's load average is
+reported alongside, since other processes on a shared box slow it down. The CPU-bound rate (2 cores divided by the CPU seconds spent per
 camera-frame, workers and start-up included) estimates what 2 otherwise idle cores achieve.
 """
 
@@ -58,6 +60,28 @@ def _run(root, method, jobs, **kw):
     return results, dt, per_cam
 
 
+def cli_wall(root, jobs: int = 2, frames: str | None = None) -> tuple[int, float]:
+    """(camera-frames, wall seconds) of ``python -m scapecap subtract-background ROOT --force``
+    in a fresh process, as a user runs it (masks into ``ROOT/masks_cli``)."""
+    import subprocess
+    import sys
+
+    take = Take.open(root)
+    n = len(take.camera_names) * len(take.select_frames(frames))
+    cmd = [sys.executable, "-m", "scapecap", "subtract-background", str(root), "--force", "--jobs", str(jobs),
+           "-o", str(Path(root) / "masks_cli")]
+    if frames is not None:
+        cmd += ["--frames", frames]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[2]),
+                                                                    os.environ.get("PYTHONPATH")])))
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise RuntimeError(f"subtract-background failed: {r.stderr.strip()[-300:]}")
+    return n, dt
+
+
 def steady_cpu_ms(root, repeats: int = 2) -> float:
     """CPU milliseconds per camera-frame in steady state (models built, one process): read the
     frame, classify, clean up, score against the truth, write the mask."""
@@ -85,8 +109,17 @@ def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     rows.append({"name": f"{label}: horprasert steady-state rate on 2 idle cores (2000 / ms)", "value": 2000.0 / ms,
                  "unit": "cam-frames/s", "target": ">= 100"})
     results, dt, ious = _run(root, "horprasert", jobs)
-    rows.append({"name": f"{label}: horprasert camera-frames/s (jobs={jobs})", "value": len(results) / dt,
-                 "unit": "cam-frames/s", "target": ">= 100"})
+    n_all, t_all = cli_wall(root, jobs)
+    rows.append({"name": f"{label}: horprasert camera-frames/s, CLI wall clock (jobs={jobs}, everything included)",
+                 "value": n_all / t_all, "unit": "cam-frames/s", "target": ">= 100"})
+    n_one, t_one = cli_wall(root, jobs, frames="0:1")
+    rows.append({"name": f"{label}: CLI fixed cost: Python start-up, imports, checks, workers, models (1 frame per camera)",
+                 "value": t_one, "unit": "s", "target": ""})
+    if n_all > n_one and t_all > t_one:
+        rows.append({"name": f"{label}: horprasert camera-frames/s, CLI wall clock without the fixed cost (jobs={jobs})",
+                     "value": (n_all - n_one) / (t_all - t_one), "unit": "cam-frames/s", "target": ">= 100"})
+    rows.append({"name": f"{label}: horprasert camera-frames/s, subtract_take() in this process (jobs={jobs})",
+                 "value": len(results) / dt, "unit": "cam-frames/s", "target": ""})
     rows.append({"name": f"{label}: horprasert end-to-end CPU-bound rate incl. start-up (2 / CPU s per cam-frame)",
                  "value": 2 * len(results) / _run.cpu, "unit": "cam-frames/s", "target": ">= 100"})
     for cam, v in ious.items():

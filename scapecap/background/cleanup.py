@@ -31,7 +31,7 @@ def fill_small_holes(mask: np.ndarray, max_fraction: float) -> np.ndarray:
     y0, y1, x0, x1 = box
     crop = mask[y0:y1, x0:x1]
     # pad by one background pixel so that everything outside the silhouette is one component
-    inv = cv2.copyMakeBorder((crop == 0).astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    inv = cv2.copyMakeBorder(cv2.compare(crop, 0, cv2.CMP_EQ), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
     if n <= 2:
         return mask
@@ -43,19 +43,18 @@ def fill_small_holes(mask: np.ndarray, max_fraction: float) -> np.ndarray:
     if not fill.any():
         return mask
     out = mask.copy()
-    out[y0:y1, x0:x1][fill[labels[1:-1, 1:-1]]] = 255
+    lut = np.where(fill, 255, 0).astype(np.uint8)
+    out[y0:y1, x0:x1] |= lut.take(labels[1:-1, 1:-1])
     return out
 
 
 def _bbox(mask: np.ndarray, margin: int):
     """(y0, y1, x0, x1) of the non-zero pixels grown by ``margin`` and clipped; None if empty."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:
+    x, y, bw, bh = cv2.boundingRect(mask)
+    if bw == 0 or bh == 0:
         return None
-    cols = np.flatnonzero(mask.any(axis=0))
     h, w = mask.shape
-    return (max(0, rows[0] - margin), min(h, rows[-1] + 1 + margin),
-            max(0, cols[0] - margin), min(w, cols[-1] + 1 + margin))
+    return (max(0, y - margin), min(h, y + bh + margin), max(0, x - margin), min(w, x + bw + margin))
 
 
 def keep_largest(mask: np.ndarray, keep_fraction: float, min_area: int) -> np.ndarray:
@@ -76,14 +75,14 @@ def keep_largest(mask: np.ndarray, keep_fraction: float, min_area: int) -> np.nd
     if box is None:
         return out
     y0, y1, x0, x1 = box
-    n, labels, stats, _ = cv2.connectedComponentsWithStats((mask[y0:y1, x0:x1] > 0).astype(np.uint8), connectivity=8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask[y0:y1, x0:x1], connectivity=8)  # non-zero = set
     if n <= 1:
         return out
     areas = stats[1:, cv2.CC_STAT_AREA]
     limit = max(float(min_area), keep_fraction * float(areas.max()))
     keep = np.zeros(n, bool)
     keep[1:] = areas >= limit
-    out[y0:y1, x0:x1] = np.where(keep[labels], 255, 0).astype(np.uint8)
+    out[y0:y1, x0:x1] = np.where(keep, 255, 0).astype(np.uint8).take(labels)
     return out
 
 

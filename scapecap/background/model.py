@@ -289,6 +289,10 @@ def distortions(model: BackgroundModel, frame: np.ndarray, terms=None):
 
 
 _GRAY = np.array([0.114, 0.587, 0.299], np.float32)  # BGR -> luma weights
+_SUB = 4  # the global medians (gain, adapt) use every _SUB-th row and column
+_BLOCK = 4  # block side of the region-of-interest test, pixels
+_BLOCK_D2 = 49.0  # squared block distance (noise spreads) above which a block differs from the plate
+_ROI_MARGIN = 2 * _BLOCK  # pixels around the differing blocks that are classified too
 
 
 class Classifier:
@@ -299,7 +303,7 @@ class Classifier:
     :class:`Thresholds`).
     """
 
-    def __init__(self, model: BackgroundModel, thresholds: Thresholds = Thresholds()):
+    def __init__(self, model: BackgroundModel, thresholds: Thresholds = Thresholds(), roi: bool = True):
         self.model = model
         self.t = thresholds.validated()
         w, inv_denom, inv_s = model.terms()
@@ -307,6 +311,19 @@ class Classifier:
         self._ones = np.ones((1, 3), np.float32)
         self.inv_denom = inv_denom
         self.denom = (1.0 / inv_denom).astype(np.float32)
+        # the terms at the 1-in-16 subsample the global medians (gain, adapt) are taken from
+        self._sub = tuple(np.ascontiguousarray(a[::_SUB, ::_SUB]) for a in (self.w3, self.inv_s3, self.inv_denom, self.denom))
+        # region of interest (see _roi): block means of the plate and their noise spread
+        h, w_ = model.image_hw
+        hc, wc = h // _BLOCK, w_ // _BLOCK
+        self.roi = bool(roi) and thresholds.ncc <= 0 and hc >= 2 and wc >= 2
+        if self.roi:
+            cut = (slice(0, hc * _BLOCK), slice(0, wc * _BLOCK))
+            self.block_e = cv2.resize(model.mean[cut], (wc, hc), interpolation=cv2.INTER_AREA)
+            # mean of B*B independent noises: variance mean(s^2) / B^2; plus the rounding of the
+            # frame's block means to integers (uniform, variance 1/12)
+            var = cv2.resize(model.spread[cut] ** 2, (wc, hc), interpolation=cv2.INTER_AREA) / _BLOCK ** 2 + 1.0 / 12.0
+            self.block_inv_s = (1.0 / np.sqrt(var)).astype(np.float32)
         k = self.t.ncc_window
         self.ksize = (k, k)
         self.y_e = (model.mean @ _GRAY).astype(np.float32)
@@ -326,24 +343,53 @@ class Classifier:
             self.mu_e = mu.astype(np.float32)
             self.sd_e = np.sqrt(var).astype(np.float32)
 
-    def _cd2(self, frame: np.ndarray):
+    def _check(self, frame):
         frame = np.asarray(frame)
         if frame.shape != self.model.mean.shape:
             raise ValueError(f"frame must be {self.model.mean.shape} like the background model; got {frame.shape}")
-        f = frame.astype(np.float32)
+        return frame
+
+    def _cd2(self, frame: np.ndarray, terms=None):
+        """(alpha, CD^2, float frame) of a frame (or of a crop of it with the matching crop of
+        the terms ``(w3, inv_s3, inv_denom, denom)``)."""
+        w3, inv_s3, inv_denom, denom = terms if terms is not None else (self.w3, self.inv_s3, self.inv_denom, self.denom)
+        f = np.asarray(frame, dtype=np.float32)
         # alpha = sum_c I_c (E_c / s_c^2) / sum_c (E_c / s_c)^2; cv2.transform sums the channels
-        alpha = cv2.transform(f * self.w3, self._ones)
-        alpha *= self.inv_denom
+        alpha = cv2.transform(cv2.multiply(f, w3), self._ones)
+        alpha = cv2.multiply(alpha, inv_denom)
         # CD^2 = sum_c (I_c / s_c)^2 - alpha^2 sum_c (E_c / s_c)^2
-        z = f * self.inv_s3
-        np.multiply(z, z, out=z)
-        cd2 = cv2.transform(z, self._ones)
-        cd2 -= alpha * alpha * self.denom
+        z = cv2.multiply(f, inv_s3)
+        cd2 = cv2.transform(cv2.multiply(z, z), self._ones)
+        cd2 -= cv2.multiply(cv2.multiply(alpha, alpha), denom)
         return alpha, cd2, f
+
+    def _roi(self, frame, g: float):
+        """Rows and columns ``(y0, y1, x0, x1)`` outside which no pixel can be foreground, shadow or
+        highlight, or None when the frame is the background everywhere.
+
+        A cheap test first: block means (``_BLOCK`` x ``_BLOCK``) of the frame against those of the
+        exposure-corrected plate, in units of their noise spread (a block mean has a quarter of
+        a pixel's noise): blocks with a squared distance above ``_BLOCK_D2`` (chi-square with 3
+        degrees of freedom: false alarms about 1e-10 per block) differ from the background. The
+        expensive classification then runs on their bounding box grown by ``_ROI_MARGIN`` pixels
+        plus the windows' radii. What it misses outside is never a silhouette: isolated pixels
+        and specks far below ``min_area``, which the clean-up drops anyway.
+        """
+        hc, wc = self.block_e.shape[:2]
+        blocks = cv2.resize(frame[:hc * _BLOCK, :wc * _BLOCK], (wc, hc), interpolation=cv2.INTER_AREA)
+        d = cv2.multiply(cv2.subtract(blocks.astype(np.float32), g * self.block_e), self.block_inv_s)
+        d2 = cv2.transform(cv2.multiply(d, d), self._ones)
+        x, y, bw, bh = cv2.boundingRect(cv2.compare(d2, _BLOCK_D2, cv2.CMP_GT))
+        if bw == 0:
+            return None
+        h, w = frame.shape[:2]
+        m = _ROI_MARGIN + self.t.ncc_window // 2 + self.t.halo_px
+        return (max(0, y * _BLOCK - m), min(h, (y + bh) * _BLOCK + m),
+                max(0, x * _BLOCK - m), min(w, (x + bw) * _BLOCK + m))
 
     def distortions(self, frame: np.ndarray):
         """(alpha, cd), each (H, W) float32: see :func:`distortions`."""
-        alpha, cd2, _ = self._cd2(frame)
+        alpha, cd2, _ = self._cd2(self._check(frame))
         np.maximum(cd2, 0, out=cd2)
         return alpha, np.sqrt(cd2)
 
@@ -411,24 +457,44 @@ class Classifier:
         return ncc
 
     def __call__(self, frame: np.ndarray):
-        alpha, cd2, f = self._cd2(frame)
+        frame = self._check(frame)
         t = self.t
-        g = 1.0
+        g, k = 1.0, 1.0
+        if t.gain or t.adapt:
+            # the global medians below come from a 1-in-16 subsample of the pixels
+            a_sub, cd2_sub, _ = self._cd2(frame[::_SUB, ::_SUB], self._sub)
         if t.gain:
             # global exposure change: the median brightness ratio (the person covers less than
-            # half of the image), from a 1-in-16 subsample
-            g = float(np.median(alpha[::4, ::4]))
-            if 0.5 < g < 2.0:
-                alpha *= 1.0 / g
-            else:
+            # half of the image)
+            g = float(np.median(a_sub))
+            if not 0.5 < g < 2.0:
                 g = 1.0
         if t.adapt:
             # noise underestimated (e.g. JPEG frames: the plate's fine-grain noise is smoothed
             # away, the frame-to-plate differences are not): scale CD^2 so that its median over
             # the frame is that of pure noise, chi^2 with 2 dof: 2 ln 2
-            k = float(np.median(cd2[::4, ::4])) / (2.0 * np.log(2.0))
-            if k > 1.0:
-                cd2 *= 1.0 / min(k, 100.0)
+            k = min(max(float(np.median(cd2_sub)) / (2.0 * np.log(2.0)), 1.0), 100.0)
+        if not self.roi:
+            return self._classify(frame, (0, frame.shape[0], 0, frame.shape[1]), g, k)
+        box = self._roi(frame, g)
+        full = [np.zeros(frame.shape[:2], bool) for _ in range(3)]
+        if box is not None:
+            y0, y1, x0, x1 = box
+            for out, part in zip(full, self._classify(frame, box, g, k)):
+                out[y0:y1, x0:x1] = part
+        return tuple(full)
+
+    def _classify(self, frame, box, g: float, k: float):
+        """(foreground, shadow, highlight) of the pixels in ``box`` = (y0, y1, x0, x1), given the
+        frame's exposure gain ``g`` and noise scale ``k`` (CD^2 is divided by it)."""
+        t = self.t
+        y0, y1, x0, x1 = box
+        crop = (slice(y0, y1), slice(x0, x1))
+        alpha, cd2, f = self._cd2(frame[crop], tuple(a[crop] for a in (self.w3, self.inv_s3, self.inv_denom, self.denom)))
+        if g != 1.0:
+            alpha *= 1.0 / g
+        if k > 1.0:
+            cd2 *= 1.0 / k
         fg = cd2 > t.cd * t.cd
         fg |= alpha < t.shadow_low
         fg |= alpha > t.highlight_high
@@ -451,7 +517,7 @@ class Classifier:
             # person's colour bleeds into the background next to it. In a ring of halo_px pixels
             # along the foreground's border, keep only pixels with a clear luma difference.
             y = cv2.transform(f, _GRAY[None, :])
-            luma = np.abs(y - g * self.y_e) > t.halo_luma
+            luma = np.abs(y - g * self.y_e[crop]) > t.halo_luma
             disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * t.halo_px + 1, 2 * t.halo_px + 1))
             inner = cv2.erode(fg.view(np.uint8), disk, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
             fg &= inner | luma

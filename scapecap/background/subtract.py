@@ -66,9 +66,13 @@ def write_mask(path, mask: np.ndarray) -> Path:
     interrupted run can never leave a half-written mask under its final name, and a mask lost
     to a power cut is simply recomputed on the next (resumed) run. fsync per mask costs more
     than computing it.
+
+    The PNG is 1-bit grey (``IMWRITE_PNG_BILEVEL``): a fifth of the encoding time of an 8-bit
+    one and a third of its size; every PNG reader expands it to 0/255 (OpenCV's ``imread``, as
+    8-bit grey, ``IMREAD_UNCHANGED`` included).
     """
     path = Path(path)
-    ok, buf = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    ok, buf = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_BILEVEL, 1])
     if not ok:
         raise InputError(f"{path}: could not encode mask")
     return atomic_write_bytes(path, buf.tobytes(), fsync=False)
@@ -301,7 +305,11 @@ def _pool_context():
 def _chunks(take: Take, frames: list[str], options: Options, jobs: int) -> list[tuple]:
     if options.method == "mog2":
         return [("mog2", cam, list(frames)) for cam in take.camera_names]
-    size = max(1, min(32, len(frames) * len(take.camera_names) // max(1, 4 * jobs)))
+    # about two tasks per worker, each of one camera's consecutive frames, so that a worker
+    # builds few background models (one per camera it serves, ~40 ms each); at most 256
+    # frames per task, for the progress bar
+    per_camera = max(1, -(-2 * jobs // len(take.camera_names)))
+    size = max(1, min(256, -(-len(frames) // per_camera)))
     return [("horprasert", cam, frames[i:i + size]) for cam in take.camera_names for i in range(0, len(frames), size)]
 
 
