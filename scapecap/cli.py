@@ -13,17 +13,19 @@ import click
 from scapecap import __version__
 from scapecap.errors import InputError
 
-#: (module, attribute) of each subcommand, in the order of the pipeline.
+#: (name, module, attribute) of each subcommand, in the order of the pipeline. A stage's module
+#: is imported only when its command runs (or for ``scapecap --help``), so that a command does
+#: not pay for the imports of the others (scipy, trimesh, moderngl: a few tenths of a second).
 COMMANDS = [
-    ("scapecap.body.cli", "command"),
-    ("scapecap.calib.cli", "command"),
-    ("scapecap.calib.cli", "convert_command"),
-    ("scapecap.synth.cli", "command"),
-    ("scapecap.background.cli", "command"),
-    ("scapecap.track.cli", "command"),
-    ("scapecap.fit.cli", "command"),
-    ("scapecap.measure.cli", "command"),
-    ("scapecap.io.export_cli", "command"),
+    ("learn", "scapecap.body.cli", "command"),
+    ("calibrate", "scapecap.calib.cli", "command"),
+    ("convert-calibration", "scapecap.calib.cli", "convert_command"),
+    ("synth", "scapecap.synth.cli", "command"),
+    ("subtract-background", "scapecap.background.cli", "command"),
+    ("track-cylinders", "scapecap.track.cli", "command"),
+    ("fit", "scapecap.fit.cli", "command"),
+    ("measure", "scapecap.measure.cli", "command"),
+    ("export", "scapecap.io.export_cli", "command"),
 ]
 
 
@@ -36,7 +38,25 @@ class Group(click.Group):
             ctx.exit(2)
 
 
-@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"]})
+class LazyGroup(Group):
+    """A :class:`Group` whose subcommands (``lazy``: name -> (module, attribute)) are imported on use."""
+
+    def __init__(self, *args, lazy=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.lazy = dict(lazy or {})
+
+    def list_commands(self, ctx):
+        return list(self.lazy) + [n for n in super().list_commands(ctx) if n not in self.lazy]
+
+    def get_command(self, ctx, name):
+        if name in self.lazy and name not in self.commands:
+            module, attr = self.lazy[name]
+            self.add_command(getattr(importlib.import_module(module), attr), name)
+        return super().get_command(ctx, name)
+
+
+@click.group(cls=LazyGroup, lazy={name: (module, attr) for name, module, attr in COMMANDS},
+             context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="scapecap")
 def main():
     """scapecap: detailed 3D body shape and pose from 3-4 calibrated camera views.
@@ -45,9 +65,6 @@ def main():
     measure, export. Run `scapecap COMMAND --help` for each.
     """
 
-
-for _module, _attr in COMMANDS:
-    main.add_command(getattr(importlib.import_module(_module), _attr))
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
