@@ -26,6 +26,11 @@ a real shadow: noise only), and optionally (``ncc > 0``) the correlation of its 
 the plate's (a real shadow keeps the floor's texture). Candidates that pass both are *shadow*
 or *highlight*, never foreground.
 
+:class:`Classifier` first finds the region of interest: the bounding box of the 4x4 blocks whose
+mean colour differs from the plate's by far more than their noise (plus a margin); the steps
+above then run on that box only, a third of the frame or less for one person with a shadow.
+Outside it, no pixel could be more than an isolated noise speck, which the clean-up drops anyway.
+
 The spread ``s`` comes from the plates when there are several (per-pixel variance, smoothed over
 a small window so that a few plates give a stable estimate) and otherwise from a robust
 estimate of the sensor noise of the single plate (:func:`estimate_noise_sigma`), or from a
@@ -301,6 +306,10 @@ class Classifier:
     Build once per camera, call per frame: ``fg, shadow, highlight = Classifier(model, t)(frame)``.
     Same results as :func:`distortions` plus the threshold rules and the texture test (see
     :class:`Thresholds`).
+
+    ``roi=True`` (default) classifies only the region of interest found by a block-mean test
+    (see ``_roi``); pixels outside it are background. Off when the texture test (``ncc > 0``)
+    is on, or for images under 8x8 pixels.
     """
 
     def __init__(self, model: BackgroundModel, thresholds: Thresholds = Thresholds(), roi: bool = True):

@@ -159,3 +159,29 @@ def test_local_cd_catches_dark_part_of_nearly_the_same_hue():
     assert fg_off[22:38, 47:68].mean() < 0.5
     assert fg_on[22:38, 47:68].mean() > 0.9
     assert fg_on[:, 3:27].mean() < 0.03 and sh_on[:, 3:27].mean() > 0.95
+
+
+def test_region_of_interest_changes_no_silhouette(tmp_path):
+    """Classifying only around the blocks that differ from the plate gives the same cleaned masks
+    as classifying every pixel (also with JPEG-like settings: halo ring, several plates), nothing
+    outside the region, and an empty mask for an empty frame."""
+    from scapecap.background.cleanup import clean_mask
+    from scapecap.background.toy import make_toy_take
+    from scapecap.io.take import Take
+
+    root = make_toy_take(tmp_path / "take", n_cameras=2, n_frames=2, size_wh=(322, 242), seed=4, n_plates=3)
+    take = Take.open(root)
+    for cam in take.camera_names:
+        model = fit_background_model(take.background_plates(cam))
+        for t in (Thresholds(), Thresholds(halo_px=2)):
+            fast, full = Classifier(model, t, roi=True), Classifier(model, t, roi=False)
+            assert fast.roi and not full.roi
+            for frame in take.frame_names:
+                img = take.read_frame(cam, frame)
+                a, b = fast(img), full(img)
+                ma, mb = clean_mask(a[0]), clean_mask(b[0])
+                assert mb.sum() > 1000 * 255 and np.array_equal(ma, mb)
+                for x, y in zip(a, b):
+                    assert not (x & ~y).any()  # nothing labelled outside what the full test labels
+        plate = take.background_plates(cam)[0]
+        assert not fast(plate)[0].any()
