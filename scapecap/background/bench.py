@@ -62,7 +62,8 @@ def _run(root, method, jobs, **kw):
 
 def cli_wall(root, jobs: int = 2, frames: str | None = None) -> tuple[int, float]:
     """(camera-frames, wall seconds) of ``python -m scapecap subtract-background ROOT --force``
-    in a fresh process, as a user runs it (masks into ``ROOT/masks_cli``)."""
+    in a fresh process, as a user runs it (masks into ``ROOT/masks_cli``). ``cli_wall.cpu``:
+    the CPU seconds of that process and its workers."""
     import subprocess
     import sys
 
@@ -74,9 +75,12 @@ def cli_wall(root, jobs: int = 2, frames: str | None = None) -> tuple[int, float
         cmd += ["--frames", frames]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[2]),
                                                                     os.environ.get("PYTHONPATH")])))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     dt = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cli_wall.cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
     if r.returncode != 0:
         raise RuntimeError(f"subtract-background failed: {r.stderr.strip()[-300:]}")
     return n, dt
@@ -112,6 +116,8 @@ def bench_take(root, label: str, jobs: int = 2) -> list[dict]:
     n_all, t_all = cli_wall(root, jobs)
     rows.append({"name": f"{label}: horprasert camera-frames/s, CLI wall clock (jobs={jobs}, everything included)",
                  "value": n_all / t_all, "unit": "cam-frames/s", "target": ">= 100"})
+    rows.append({"name": f"{label}: horprasert CLI CPU-bound rate, everything included (2 / CPU s per cam-frame)",
+                 "value": 2 * n_all / cli_wall.cpu, "unit": "cam-frames/s", "target": ">= 100"})
     n_one, t_one = cli_wall(root, jobs, frames="0:1")
     rows.append({"name": f"{label}: CLI fixed cost: Python start-up, imports, checks, workers, models (1 frame per camera)",
                  "value": t_one, "unit": "s", "target": ""})
