@@ -330,8 +330,8 @@ class Classifier:
             cut = (slice(0, hc * _BLOCK), slice(0, wc * _BLOCK))
             self.block_e = cv2.resize(model.mean[cut], (wc, hc), interpolation=cv2.INTER_AREA)
             # mean of B*B independent noises: variance mean(s^2) / B^2; plus the rounding of the
-            # frame's block means to integers (uniform, variance 1/12)
-            var = cv2.resize(model.spread[cut] ** 2, (wc, hc), interpolation=cv2.INTER_AREA) / _BLOCK ** 2 + 1.0 / 12.0
+            # frame's block means to integers, twice (uniform: 1/12 + 1/4 * 1/12)
+            var = cv2.resize(model.spread[cut] ** 2, (wc, hc), interpolation=cv2.INTER_AREA) / _BLOCK ** 2 + 5.0 / 48.0
             self.block_inv_s = (1.0 / np.sqrt(var)).astype(np.float32)
         k = self.t.ncc_window
         self.ksize = (k, k)
@@ -385,7 +385,9 @@ class Classifier:
         and specks far below ``min_area``, which the clean-up drops anyway.
         """
         hc, wc = self.block_e.shape[:2]
-        blocks = cv2.resize(frame[:hc * _BLOCK, :wc * _BLOCK], (wc, hc), interpolation=cv2.INTER_AREA)
+        # 4x4 block means as two 2x2 halvings (OpenCV's fast path; each rounds to integers)
+        half = cv2.resize(frame[:hc * _BLOCK, :wc * _BLOCK], (2 * wc, 2 * hc), interpolation=cv2.INTER_AREA)
+        blocks = cv2.resize(half, (wc, hc), interpolation=cv2.INTER_AREA)
         d = cv2.multiply(cv2.subtract(blocks.astype(np.float32), g * self.block_e), self.block_inv_s)
         d2 = cv2.transform(cv2.multiply(d, d), self._ones)
         x, y, bw, bh = cv2.boundingRect(cv2.compare(d2, _BLOCK_D2, cv2.CMP_GT))
@@ -486,7 +488,11 @@ class Classifier:
         if not self.roi:
             return self._classify(frame, (0, frame.shape[0], 0, frame.shape[1]), g, k)
         box = self._roi(frame, g)
-        full = [np.zeros(frame.shape[:2], bool) for _ in range(3)]
+        h, w = frame.shape[:2]
+        if box is not None and (box[1] - box[0]) * (box[3] - box[2]) > 0.6 * h * w:
+            # most of the frame (e.g. JPEG frames, whose noise is underestimated): no gain
+            return self._classify(frame, (0, h, 0, w), g, k)
+        full = [np.zeros((h, w), bool) for _ in range(3)]
         if box is not None:
             y0, y1, x0, x1 = box
             for out, part in zip(full, self._classify(frame, box, g, k)):
