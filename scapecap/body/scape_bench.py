@@ -63,7 +63,8 @@ def posed_body_error(model, rest_meshes, poses, translations, posed_meshes):
 
 
 def synthesis_time(model, n=30, batch=None, seed=0):
-    """Seconds per mesh (median over ``n`` single calls, or one batched call of ``batch``)."""
+    """Seconds per mesh: median over ``n`` single calls, or the best of 3 batched calls of ``batch``
+    (after a warm-up call each way, so one-time allocations are not counted)."""
     rng = np.random.default_rng(seed)
     lim = model.pose_limits
     k = batch or n
@@ -72,9 +73,13 @@ def synthesis_time(model, n=30, batch=None, seed=0):
     t = np.zeros((k, 3))
     model.mesh(b[0], q[0], t[0])  # warm up
     if batch:
-        t0 = time.perf_counter()
-        model.meshes(b, q, t)
-        return (time.perf_counter() - t0) / k
+        model.meshes(b, q, t)  # warm up the batched path
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            model.meshes(b, q, t)
+            best = min(best, time.perf_counter() - t0)
+        return best / k
     times = []
     for i in range(n):
         t0 = time.perf_counter()
