@@ -417,7 +417,7 @@ class ScapeModel:
             if c.shape[1] != 6 * m:
                 raise InputError(f"model file: pose regression block of {c.shape[1]} columns for {m} triangles")
             self._coefs_t.append(np.ascontiguousarray(
-                c.reshape(-1, 3, m, 2).transpose(0, 3, 1, 2).reshape(c.shape[0], 6 * m)))
+                c.reshape(c.shape[0], 3, m, 2).transpose(0, 3, 1, 2).reshape(c.shape[0], 6 * m)))  # m may be 0
         # pose features: all (part, neighbour) pairs at once, split by column ranges
         self._feat_pp = np.array([p for p, nb in enumerate(self.neighbors) for _ in nb], dtype=np.int64)
         self._feat_qq = np.array([q for nb in self.neighbors for q in nb], dtype=np.int64)
