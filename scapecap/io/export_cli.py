@@ -20,18 +20,10 @@ import click
 import numpy as np
 
 from scapecap.errors import InputError
-from scapecap.io.files import atomic_write_bytes, atomic_write_text, natural_key, read_json
+from scapecap.io.files import atomic_write_bytes, atomic_write_text
+from scapecap.measure.run import read_fits
 
 FORMATS = ("obj", "ply", "glb", "bvh", "csv")
-
-
-def read_fit_records(out_dir) -> dict:
-    """{frame: record} of ``OUT/fit/*.json`` in natural order; InputError if none."""
-    folder = Path(out_dir) / "fit"
-    files = sorted(folder.glob("*.json"), key=lambda p: natural_key(p.stem)) if folder.is_dir() else []
-    if not files:
-        raise InputError(f"{folder}: no fitted frames (run `scapecap fit` first)")
-    return {p.stem: read_json(p) for p in files}
 
 
 def load_model(model_path=None):
@@ -91,14 +83,14 @@ def export(out_dir, fmt: str, model=None, fps: float = 25.0) -> list[Path]:
         src = out_dir / "measurements.csv"
         if src.is_file():
             written.append(atomic_write_bytes(dest / "measurements.csv", src.read_bytes()))
-        recs = read_fit_records(out_dir)
+        recs = read_fits(out_dir)
         names = next(iter(recs.values())).get("pose_names") or [f"dof{i}" for i in
                                                                   range(len(next(iter(recs.values()))["pose"]))]
         rows = [{"frame": f, **dict(zip(("tx", "ty", "tz"), r["translation"])), **dict(zip(names, r["pose"]))}
                 for f, r in recs.items()]
         written.append(atomic_write_text(dest / "poses.csv", exporters.csv_text(rows)))
         return written
-    recs = read_fit_records(out_dir)
+    recs = read_fits(out_dir)
     model = model if model is not None else load_model()
     if fmt == "bvh":
         m = skeleton_motion(model, recs)
