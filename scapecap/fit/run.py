@@ -80,14 +80,9 @@ class FrameFitter:
         from scapecap.io.take import Take
 
         self.take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
-        if model_path == "toy":  # the test stand-in (scapecap.fit.toy), not a body model
-            from scapecap.fit.toy import ToyModel
+        from scapecap.fit.toy import load_model
 
-            self.model = ToyModel()
-        else:
-            from scapecap.body.model import ScapeModel
-
-            self.model = ScapeModel.load(model_path)
+        self.model = load_model(model_path)  # 'toy': the test stand-in, not a body model
         self.masks_dir = masks_dir
         self._liks = None
 

@@ -127,3 +127,13 @@ class ToyModel:
     def tpose(self, beta):
         """Rest mesh (V, 3) of a shape (arms down; the toy has no T-pose of its own)."""
         return self.mesh(beta, np.zeros(self.n_dof), np.zeros(3))
+
+
+def load_model(model_path=None):
+    """The body model a ``--model`` option names: ``'toy'`` (this module's test stand-in) or a
+    SCAPE model file (None: the embedded default, :meth:`scapecap.body.model.ScapeModel.load`)."""
+    if model_path == "toy":
+        return ToyModel()
+    from scapecap.body.model import ScapeModel
+
+    return ScapeModel.load(model_path)

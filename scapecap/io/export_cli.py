@@ -21,19 +21,10 @@ import numpy as np
 
 from scapecap.errors import InputError
 from scapecap.io.files import atomic_write_bytes, atomic_write_text
+from scapecap.fit.toy import load_model
 from scapecap.measure.run import read_fits
 
 FORMATS = ("obj", "ply", "glb", "bvh", "csv")
-
-
-def load_model(model_path=None):
-    if model_path == "toy":
-        from scapecap.fit.toy import ToyModel
-
-        return ToyModel()
-    from scapecap.body.model import ScapeModel
-
-    return ScapeModel.load(model_path)
 
 
 def frame_meshes(model, records: dict) -> dict:

@@ -25,13 +25,8 @@ def command(out, tpose, density, model_path):
 
     if not tpose:
         raise InputError("--no-tpose: measuring in the fitted pose is not supported; use --tpose")
-    if model_path == "toy":
-        from scapecap.fit.toy import ToyModel
+    from scapecap.fit.toy import load_model
 
-        model = ToyModel()
-    else:
-        from scapecap.body.model import ScapeModel
-
-        model = ScapeModel.load(model_path)
+    model = load_model(model_path)
     doc = measure_out(out, model, density)
     click.echo(measurements_table(doc))
