@@ -28,6 +28,7 @@ import scipy.sparse as sp
 
 from scapecap.errors import InputError
 from scapecap.body import scape
+from scapecap.geometry.rotations import rotvec_matrices
 
 FORMAT_VERSION = 1
 DEFAULT_PATH = Path(__file__).resolve().parent.parent / "data" / "scape_default.npz"
@@ -35,18 +36,6 @@ DEFAULT_PATH = Path(__file__).resolve().parent.parent / "data" / "scape_default.
 __all__ = ["ScapeModel", "AxisAngleKinematics", "MakeHumanKinematics", "DEFAULT_PATH", "FORMAT_VERSION"]
 
 
-def _rodrigues(aa):
-    """Rotation matrices from axis-angle vectors ``(..., 3)`` -> ``(..., 3, 3)``."""
-    aa = np.asarray(aa, dtype=np.float64)
-    th = np.linalg.norm(aa, axis=-1)[..., None, None]
-    k = np.zeros(aa.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2] = -aa[..., 2], aa[..., 1]
-    k[..., 1, 0], k[..., 1, 2] = aa[..., 2], -aa[..., 0]
-    k[..., 2, 0], k[..., 2, 1] = -aa[..., 1], aa[..., 0]
-    safe = np.where(th < 1e-12, 1.0, th)
-    s = np.where(th < 1e-12, 1.0, np.sin(safe) / safe)
-    c = np.where(th < 1e-12, 0.5, (1 - np.cos(safe)) / safe**2)
-    return np.eye(3) + s * k + c * (k @ k)
 
 
 class AxisAngleKinematics:
@@ -79,7 +68,7 @@ class AxisAngleKinematics:
         pose = np.asarray(pose, dtype=np.float64)
         jr = np.asarray(joints_rest, dtype=np.float64)
         p = len(self.parents)
-        local = _rodrigues(pose.reshape(pose.shape[:-1] + (p, 3)))
+        local = rotvec_matrices(pose.reshape(pose.shape[:-1] + (p, 3)))
         rot = np.empty_like(local)
         jt = np.empty(np.broadcast_shapes(pose.shape[:-1], jr.shape[:-2]) + (p, 3))
         for i, par in enumerate(self.parents):

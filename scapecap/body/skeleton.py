@@ -71,6 +71,8 @@ import functools
 
 import numpy as np
 
+from scapecap.geometry.rotations import rodrigues  # noqa: F401  (part of this module's API)
+
 PART_NAMES = ("pelvis", "torso", "head",
               "l_upper_arm", "l_lower_arm", "l_hand",
               "r_upper_arm", "r_lower_arm", "r_hand",
@@ -255,29 +257,6 @@ def compute_dof_axes(joints_rest: np.ndarray, ends_rest: np.ndarray) -> np.ndarr
 def dof_axes() -> np.ndarray:
     """Unit rotation axis of every pose angle, (P, 3) float64, rest frame of the parent."""
     return DOF_AXES.copy()
-
-
-def rodrigues(axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rotation matrices about unit axes.
-
-    Parameters
-    ----------
-    axes : (..., 3) float, unit vectors
-    angles : (...) float, radians (broadcast with ``axes[..., 0]``)
-
-    Returns
-    -------
-    (..., 3, 3) float64
-    """
-    axes = np.asarray(axes, dtype=np.float64)
-    th = np.asarray(angles, dtype=np.float64)[..., None, None]
-    k = np.zeros(axes.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2] = -axes[..., 2], axes[..., 1]
-    k[..., 1, 0], k[..., 1, 2] = axes[..., 2], -axes[..., 0]
-    k[..., 2, 0], k[..., 2, 1] = -axes[..., 1], axes[..., 0]
-    eye = np.eye(3)
-    # R = I + sin(th) K + (1 - cos(th)) K^2
-    return eye + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
 
 
 def _check_pose(pose, joints_rest, translation):

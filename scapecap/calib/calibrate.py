@@ -24,6 +24,7 @@ from scapecap.calib.board import FLOOR_BOARD_TO_WORLD, Board
 from scapecap.calib.detect import MAX_BLUR_PX, MIN_CORNER_FRACTION, Detection, detect_board, make_detector
 from scapecap.errors import InputError
 from scapecap.geometry.camera import Camera
+from scapecap.geometry.rotations import rotvec_matrices
 from scapecap.io.files import list_images, natural_key, read_image
 
 #: Default minimum of usable images per camera.
@@ -93,20 +94,6 @@ def invert_T(T) -> np.ndarray:
     Ti[:3, :3] = T[:3, :3].T
     Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
     return Ti
-
-
-def rodrigues_batch(r: np.ndarray) -> np.ndarray:
-    """(..., 3) rotation vectors -> (..., 3, 3) matrices (Rodrigues' formula)."""
-    theta = np.linalg.norm(r, axis=-1)[..., None, None]
-    small = theta < 1e-12
-    k = r / np.where(small[..., 0], 1.0, theta[..., 0])
-    Kx = np.zeros(r.shape[:-1] + (3, 3))
-    Kx[..., 0, 1], Kx[..., 0, 2] = -k[..., 2], k[..., 1]
-    Kx[..., 1, 0], Kx[..., 1, 2] = k[..., 2], -k[..., 0]
-    Kx[..., 2, 0], Kx[..., 2, 1] = -k[..., 1], k[..., 0]
-    s, c = np.sin(theta), np.cos(theta)
-    R = np.eye(3) + s * Kx + (1 - c) * (Kx @ Kx)  # R = I + sin(t) [k]x + (1 - cos(t)) [k]x^2
-    return np.where(small, np.eye(3), R)
 
 
 def _project(points_cam, fx, fy, cx, cy, dist):
@@ -285,8 +272,8 @@ def _unpack(x, pb: _Problem):
 
 def _residuals(x, pb: _Problem, F: np.ndarray, fix_k3: bool):
     cp, bp = _unpack(x, pb)
-    Rc = rodrigues_batch(cp[:, 9:12])
-    Rb = np.concatenate([rodrigues_batch(bp[:, :3]), F[None, :3, :3]])  # index -1 -> floor
+    Rc = rotvec_matrices(cp[:, 9:12])
+    Rb = np.concatenate([rotvec_matrices(bp[:, :3]), F[None, :3, :3]])  # index -1 -> floor
     tb = np.concatenate([bp[:, 3:], F[None, :3, 3]])
     ib = pb.img_idx
     pw = np.einsum("mij,mj->mi", Rb[ib], pb.X) + tb[ib]  # x_world = R_wb X + t_wb

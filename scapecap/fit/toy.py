@@ -14,20 +14,12 @@ from __future__ import annotations
 import numpy as np
 
 from scapecap.fit.frame import JOINT_NAMES
+from scapecap.geometry.rotations import rodrigues
 
 DOF_NAMES = ("root_twist", "torso_flex", "l_shoulder_abd", "r_shoulder_abd", "l_hip_flex", "r_hip_flex",
              "l_knee_flex")
 LIMITS = np.array([[-np.pi, np.pi], [-0.5, 0.8], [-0.3, 2.0], [-0.3, 2.0], [-0.5, 1.5], [-0.5, 1.5],
                    [0.0, 2.0]])
-
-
-def _rot(axis, angle):
-    """(N,) angles about a unit axis -> (N, 3, 3)."""
-    a = np.asarray(axis, float)
-    a = a / np.linalg.norm(a)
-    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    ang = np.asarray(angle, float)[:, None, None]
-    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * (K @ K)
 
 
 class ToyModel:
@@ -78,26 +70,26 @@ class ToyModel:
         p = pts * s
         piv = {k: v * s for k, v in self.pivots.items()}
         out = p.copy()
-        R_root = _rot((0, 0, 1), [pose[0]])[0]
-        R_torso = R_root @ _rot((1, 0, 0), [-pose[1]])[0]
+        R_root = rodrigues(np.array((0, 0, 1), float), pose[0])
+        R_torso = R_root @ rodrigues(np.array((1, 0, 0), float), -pose[1])
         pel = self.pelvis * s
         # torso, head, arms move with the torso flexion (about the pelvis)
         for k in (0, 1, 2, 3):
             m = labels == k
             q = p[m]
             if k == 2:
-                q = (_rot((0, 1, 0), [-pose[2]])[0] @ (q - piv["l_arm"]).T).T + piv["l_arm"]
+                q = (rodrigues(np.array((0, 1, 0), float), -pose[2]) @ (q - piv["l_arm"]).T).T + piv["l_arm"]
             if k == 3:
-                q = (_rot((0, 1, 0), [pose[3]])[0] @ (q - piv["r_arm"]).T).T + piv["r_arm"]
+                q = (rodrigues(np.array((0, 1, 0), float), pose[3]) @ (q - piv["r_arm"]).T).T + piv["r_arm"]
             out[m] = (R_torso @ (q - pel).T).T + pel
         for k, side, dof in ((4, "l_leg", 4), (5, "r_leg", 5)):
             m = labels == k
             q = p[m]
             if k == 4:  # knee: below the knee pivot, bend backwards
                 below = q[:, 2] < piv["l_knee"][2]
-                Rk = _rot((1, 0, 0), [pose[6]])[0]
+                Rk = rodrigues(np.array((1, 0, 0), float), pose[6])
                 q[below] = (Rk @ (q[below] - piv["l_knee"]).T).T + piv["l_knee"]
-            Rh = _rot((1, 0, 0), [-pose[dof]])[0]
+            Rh = rodrigues(np.array((1, 0, 0), float), -pose[dof])
             q = (Rh @ (q - piv[side]).T).T + piv[side]
             out[m] = (R_root @ (q - pel).T).T + pel
         return out + np.asarray(T, float)

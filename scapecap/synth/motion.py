@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scapecap.body import skeleton
+from scapecap.geometry.rotations import wrap_angle
 
 MOTIONS = ("walk", "poses", "stand")
 #: Default frame rate of a synthesized take, frames per second.
@@ -41,17 +42,16 @@ class Motion:
     times: np.ndarray
 
 
-def _wrap(a):
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
 
 
 def _bump(phase, centre, width):
-    return np.exp(-((_wrap(phase - centre) / width) ** 2))
+    return np.exp(-((wrap_angle(phase - centre) / width) ** 2))
 
 
 def heading_to_twist(heading):
     """``root_twist`` (radians) that makes the subject face world direction ``(cos h, sin h)``."""
-    return _wrap(np.asarray(heading) + math.pi / 2)
+    return wrap_angle(np.asarray(heading) + math.pi / 2)
 
 
 def arms_down_abd(tpose: np.ndarray | None = None) -> float:

@@ -36,6 +36,7 @@ import numpy as np
 
 from scapecap.body import skeleton as sk
 from scapecap.fit.anneal import AnnealedSearch
+from scapecap.geometry.rotations import wrap_angle  # noqa: F401  (re-exported for callers)
 from scapecap.track.cost import TrackCost, neutral_pose
 from scapecap.track.model import FROZEN_DOFS, N_POSE, STATE_DIM, CylinderBody
 from scapecap.track.visual_hull import carve, heading_candidates
@@ -196,8 +197,7 @@ def usable_views(frame: str, camera_names, masks):
     return out, warnings
 
 
-def wrap_angle(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
 
 
 class Tracker:
