@@ -39,6 +39,21 @@ def test_object_points_match_opencv_charuco():
     assert np.allclose(b.object_points()[0], 0)
 
 
+def _assert_bad_board_names_file_and_field(tmp_path, base, change, field):
+    """``base`` with ``change`` applied (None removes a key) must fail naming the file and ``field``."""
+    doc = dict(base)
+    for k, v in change.items():
+        if v is None:
+            doc.pop(k)
+        else:
+            doc[k] = v
+    p = tmp_path / "board.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError) as e:
+        read_board(p)
+    assert str(p) in str(e.value) and field in str(e.value)
+
+
 @pytest.mark.parametrize("change, field", [
     ({"type": None}, "type"),
     ({"type": "circles"}, "type"),
@@ -56,17 +71,7 @@ def test_object_points_match_opencv_charuco():
     ({"format_version": 7}, "format_version"),
 ])
 def test_bad_charuco_names_file_and_field(tmp_path, change, field):
-    doc = dict(CHARUCO)
-    for k, v in change.items():
-        if v is None:
-            doc.pop(k)
-        else:
-            doc[k] = v
-    p = tmp_path / "board.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    with pytest.raises(InputError) as e:
-        read_board(p)
-    assert str(p) in str(e.value) and field in str(e.value)
+    _assert_bad_board_names_file_and_field(tmp_path, CHARUCO, change, field)
 
 
 @pytest.mark.parametrize("change, field", [
@@ -76,17 +81,7 @@ def test_bad_charuco_names_file_and_field(tmp_path, change, field):
     ({"square_m": "ten"}, "square_m"),
 ])
 def test_bad_checkerboard_names_file_and_field(tmp_path, change, field):
-    doc = dict(CHECKER)
-    for k, v in change.items():
-        if v is None:
-            doc.pop(k)
-        else:
-            doc[k] = v
-    p = tmp_path / "board.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    with pytest.raises(InputError) as e:
-        read_board(p)
-    assert str(p) in str(e.value) and field in str(e.value)
+    _assert_bad_board_names_file_and_field(tmp_path, CHECKER, change, field)
 
 
 def test_not_a_mapping(tmp_path):
