@@ -1,4 +1,5 @@
-"""The ``scapecap`` command line: a thin click group; each stage lives in ``scapecap/<stage>/cli.py``.
+"""The ``scapecap`` command line: a thin click group; each stage's command lives in its own module
+(``scapecap/<stage>/cli.py``; ``export`` in ``scapecap/io/export_cli.py``), listed in ``COMMANDS``.
 
 Errors of kind :class:`~scapecap.errors.InputError` print one line ``error: ...`` and exit 2.
 """

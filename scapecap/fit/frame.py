@@ -37,14 +37,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from scapecap.body.skeleton import JOINT_NAMES  # the named joints of the file formats (DESIGN.md)
 from scapecap.fit.refine import pattern_search
 from scapecap.fit.search import Stage, importance_search
 
 FORMAT_VERSION = 1
 
-#: The named joints of the file formats (DESIGN.md).
-JOINT_NAMES = ("pelvis", "neck", "head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
-               "l_wrist", "r_wrist", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
 
 _GROUP_WORDS = (
     ("arms", ("shoulder", "elbow", "wrist", "arm", "hand", "clavicle")),
