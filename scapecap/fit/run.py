@@ -22,25 +22,13 @@ import numpy as np
 
 from scapecap.errors import InputError
 from scapecap.fit.frame import FORMAT_VERSION, FitConfig, body_space, fit_frame
+from scapecap.io.exporters import ply_bytes
 from scapecap.io.files import atomic_write_bytes, read_json, write_image, write_json
 
 
 def frame_rng(seed: int, frame: str) -> np.random.Generator:
     """The generator of one frame (independent of the other frames and of the job count)."""
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(str(frame).encode())])
-
-
-def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
-    """Binary PLY of a mesh (the background helper's exporter when present, else trimesh)."""
-    try:
-        from scapecap.io.exporters import ply_bytes as _ply
-
-        return _ply(vertices, faces)
-    except ImportError:
-        import trimesh
-
-        return trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False).export(
-            file_type="ply")
 
 
 def read_track(path) -> dict:

@@ -39,7 +39,8 @@ def _colors_u8(colors, n):
 
 
 # ----------------------------------------------------------------------------- PLY / OBJ
-def ply_bytes(vertices, faces, colors=None) -> bytes:
+def ply_bytes(vertices, faces, colors=None, comment: str = "scapecap: meters, world frame, +Z up",
+              compact_indices: bool = False) -> bytes:
     """Binary little-endian PLY of a triangle mesh.
 
     Parameters
@@ -48,6 +49,11 @@ def ply_bytes(vertices, faces, colors=None) -> bytes:
     faces : (F, 3) int, vertex indices (written as a uchar-counted int list)
     colors : (V, 3) or (V, 4), optional
         uint8 RGB(A), or float in [0, 1] (scaled to 0..255).
+    comment : str
+        The header's comment line.
+    compact_indices : bool
+        Store indices as ushort when V <= 65535 (smaller files; trimesh, Open3D, MeshLab and
+        Blender read both).
 
     Returns
     -------
@@ -65,14 +71,15 @@ def ply_bytes(vertices, faces, colors=None) -> bytes:
     if c is not None:
         for i in range(c.shape[1]):
             vert[names[i]] = c[:, i]
-    face = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    idx_type, idx_dtype = ("ushort", "<u2") if compact_indices and len(v) <= 65535 else ("int", "<i4")
+    face = np.empty(len(f), dtype=[("n", "u1"), ("i", idx_dtype, (3,))])
     face["n"] = 3
     face["i"] = f
-    header = ["ply", "format binary_little_endian 1.0", "comment scapecap: meters, world frame, +Z up",
+    header = ["ply", "format binary_little_endian 1.0", f"comment {comment}",
               f"element vertex {len(v)}", "property float x", "property float y", "property float z"]
     if c is not None:
         header += [f"property uchar {names[i]}" for i in range(c.shape[1])]
-    header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    header += [f"element face {len(f)}", f"property list uchar {idx_type} vertex_indices", "end_header"]
     return ("\n".join(header) + "\n").encode("ascii") + vert.tobytes() + face.tobytes()
 
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from scapecap.errors import InputError
 from scapecap.io.calibration import write_calibration
+from scapecap.io.exporters import ply_bytes
 from scapecap.io.files import atomic_write_bytes, write_json, write_yaml
 from scapecap.synth import motion as motion_mod
 from scapecap.synth import rig, scene
@@ -68,27 +69,9 @@ def png_bytes(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
-    """A binary little-endian PLY of a triangle mesh.
-
-    vertices : (V, 3) float, meters (stored float32); faces : (F, 3) int (stored uint16 when
-    V <= 65535, else int32). Readers: trimesh, Open3D, MeshLab, Blender.
-    """
-    v = np.asarray(vertices, dtype="<f4")
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"vertices must be (V, 3) and faces (F, 3); got {v.shape} and {f.shape}")
-    small = len(v) <= 65535
-    idx_type, idx_dtype = ("ushort", "<u2") if small else ("int", "<i4")
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment scapecap synth, meters, world frame (+Z up)\n"
-        f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
-        f"element face {len(f)}\nproperty list uchar {idx_type} vertex_indices\nend_header\n"
-    )
-    rec = np.empty(len(f), dtype=[("n", "u1"), ("i", idx_dtype, (3,))])
-    rec["n"] = 3
-    rec["i"] = f
-    return header.encode("ascii") + v.tobytes() + rec.tobytes()
+def truth_ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """A truth mesh as binary PLY (meters, world frame; ushort indices keep the example take small)."""
+    return ply_bytes(vertices, faces, comment="scapecap synth, meters, world frame (+Z up)", compact_indices=True)
 
 
 #: Entries that mark a folder as a take (``--force`` replaces only such folders, or empty ones).
@@ -285,7 +268,7 @@ def _render_take_frames(root, cameras, n_frames, motion, fps, plates, rngs, tick
             writer.png(root / "frames" / cam.name / f"{name}.png", img)
             writer.png(root / "truth" / "masks" / cam.name / f"{name}.png", mask)
             tick("frames", 1)
-        atomic_write_bytes(root / "truth" / "meshes" / f"{name}.ply", ply_bytes(verts, subject.faces))
+        atomic_write_bytes(root / "truth" / "meshes" / f"{name}.ply", truth_ply_bytes(verts, subject.faces))
         poses.append(pose)
         translations.append(T)
         joints.append({jn: jts[k] for k, jn in enumerate(skeleton.JOINT_NAMES)})
@@ -294,7 +277,7 @@ def _render_take_frames(root, cameras, n_frames, motion, fps, plates, rngs, tick
     height_m, span_m, tverts = height_and_span(subject)
     body = subject.params.as_dict()
     local = body.pop("local")
-    atomic_write_bytes(root / "truth" / "tpose.ply", ply_bytes(tverts, subject.faces))
+    atomic_write_bytes(root / "truth" / "tpose.ply", truth_ply_bytes(tverts, subject.faces))
     write_json(
         root / "truth" / "subject.json",
         {
