@@ -89,6 +89,21 @@ def downscale_mask(mask: np.ndarray, size_wh) -> np.ndarray:
     return cv2.resize(m, (w, h), interpolation=cv2.INTER_AREA) >= 0.5
 
 
+#: Fixed-point scale of the sums of eq. 5: each distance is rounded to a multiple of 2^-32 (of the
+#: diagonal, for C^I) or 2^-16 pixels (for C^H) and summed as int64, exactly. A float sum's result
+#: depends on the summation order numpy picks (SIMD, memory alignment), which made two runs of
+#: the same fit differ by ~1e-10 and then drift apart; integer sums are order-free.
+_FIXED_CI = float(2**32)
+_FIXED_CH = float(2**16)
+
+
+def _exact_sum(values: np.ndarray, scale: float) -> float:
+    """``sum(values)`` of non-negative finite float values, rounded to multiples of 1/scale
+    per element and accumulated exactly (int64), so the result does not depend on the order."""
+    fixed = np.rint(values.astype(np.float64) * scale).astype(np.int64)
+    return int(fixed.sum()) / scale
+
+
 def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, obs_box, diag: float):
     """The two sums of eq. 5 for one view, normalized (distances / diagonal, sums / pixels).
 
@@ -102,7 +117,8 @@ def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, ob
 
     Returns
     -------
-    (term_h, term_i) : floats, ``sum F^H C^I / |p|`` and ``sum F^I C^H / |p|``.
+    (term_h, term_i) : floats, ``sum F^H C^I / |p|`` and ``sum F^I C^H / |p|``, summed exactly in
+        fixed point (:func:`_exact_sum`), so the same silhouettes always give the same bits.
     """
     n = float(model.size)
     mbox = bbox(model)
@@ -111,13 +127,13 @@ def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, ob
         return 0.0, n_obs / n
     y0, y1, x0, x1 = mbox
     fh = model[y0:y1, x0:x1]
-    term_h = float(np.sum(obs_dist[y0:y1, x0:x1], where=fh, dtype=np.float64)) / n
+    term_h = _exact_sum(obs_dist[y0:y1, x0:x1][fh], _FIXED_CI) / n
     if obs_box is None:
         return term_h, 0.0
     ub = union_box(mbox, obs_box)
     y0, y1, x0, x1 = ub
     ch = cropped_distance_map(model, ub)
-    term_i = float(np.sum(ch, where=obs_mask[y0:y1, x0:x1], dtype=np.float64)) / (diag * n)
+    term_i = _exact_sum(ch[obs_mask[y0:y1, x0:x1]], _FIXED_CH) / (diag * n)
     return term_h, term_i
 
 
