@@ -209,6 +209,34 @@ def pose_index(name: str) -> int:
         raise ValueError(f"unknown pose angle {name!r}; known: {', '.join(POSE_NAMES)}") from None
 
 
+def limb_dofs(side: str, kind: str) -> list:
+    """Pose indices of one limb: ``side`` 'l' or 'r', ``kind`` 'arm' (shoulder, elbow, wrist) or
+    'leg' (hip, knee, ankle)."""
+    joints = ("shoulder", "elbow", "wrist") if kind == "arm" else ("hip", "knee", "ankle")
+    return [i for i, n in enumerate(POSE_NAMES) if n.startswith(side + "_") and n.split("_")[1] in joints]
+
+
+def front_back_twin(pose) -> np.ndarray:
+    """The front/back twin of poses (..., P): turned by pi about the vertical axis (root twist),
+    left and right limbs swapped, the torso's and head's sideways lean and twist negated.
+
+    It casts nearly the same silhouettes as the pose itself (the classic front/back ambiguity
+    of silhouettes), so searches try both. Radians; the root twist is wrapped to [-pi, pi).
+    """
+    from scapecap.geometry.rotations import wrap_angle
+
+    q = np.asarray(pose, dtype=np.float64)
+    v = q.copy()
+    k = pose_index("root_twist")
+    v[..., k] = wrap_angle(q[..., k] + np.pi)
+    for kind in ("arm", "leg"):
+        left, right = limb_dofs("l", kind), limb_dofs("r", kind)
+        v[..., left], v[..., right] = q[..., right], q[..., left]
+    for n in ("torso_lat", "torso_twist", "head_lat", "head_twist"):
+        v[..., pose_index(n)] = -q[..., pose_index(n)]
+    return v
+
+
 def _unit(v):
     v = np.asarray(v, dtype=np.float64)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)

@@ -5,11 +5,19 @@ search (:func:`scapecap.fit.search.importance_search`) starts from a Gaussian at
 pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stages`):
 
 0. a grid over the shape space's height and volume directions (tracked pose), coarse level;
-1. ``shape+torso``: beta, T, root and torso/head angles, on the low-resolution mesh and image
-   (level 0: the decimated mesh, images at ``coarse_scale``);
-2. ``limbs``: the arm and leg angles, level 0 (or each limb apart: ``limb_partitions``);
-3. ``all``: everything, level 0, narrower;
-4. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
+1. ``torso``: T, root and torso/head angles at the grid's shape, on the low-resolution mesh and
+   image (level 0: the decimated mesh, images at ``coarse_scale``); its first third runs from
+   the tracked pose and, apart, from its front/back twin (:func:`twin_state`), and the better
+   start goes on;
+2. ``limbs0``: the arm and leg angles, level 0;
+3. ``shape+torso``: beta, T, root and torso/head angles, level 0;
+4. ``limbs``: the limbs again, narrower (or each limb apart: ``limb_partitions``); then the
+   limb-chain scans (:func:`chain_scans`: each elbow and knee bent over a wide range, the
+   shoulder or hip following);
+5. ``all``: everything, level 0, narrower;
+6. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
+
+(``pose_first=False`` gives the older order: ``shape+torso``, ``limbs``, ``all``, ``fine``.)
 
 then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
 plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it lowers
@@ -137,6 +145,17 @@ class FitConfig:
         the result is always scored at full resolution).
     compensated_moves : the refinement also tries turning the pelvis alone
         (:func:`compensated_directions`).
+    pose_first : search the pose before the shape: ``torso`` (root, torso, T) and ``limbs0`` at
+        the grid's shape, then ``shape+torso`` (default_stages). Otherwise the shape goes first
+        and fits itself to the tracker's limb errors (short arms for too-straight elbows): on 3
+        synthesized takes x 3 seeds, pose first cut the arm span error from -69 to -47 mm and the
+        height error from -39 to -27 mm.
+    twin : also try the front/back twin of the tracked pose (:func:`twin_state`): the first
+        stage runs a third of its iterations from each, the better start goes on.
+    scans, scan_width, scan_points : sweeps of :func:`chain_scans` (0: off) before the stage
+        named ``scan_before``: each elbow and knee bent to ``scan_points`` values over
+        ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
+        that stage.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -162,6 +181,12 @@ class FitConfig:
     compensated_moves: bool = True
     limb_partitions: bool = False
     shape_grid_extent: float = 3.0
+    pose_first: bool = True
+    twin: bool = True
+    scans: int = 1
+    scan_width: float = 0.6
+    scan_points: int = 9
+    scan_before: str = "all"
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -199,7 +224,13 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
     def iters(budget):
         return max(1, int(budget // n))
 
-    stages = [Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0)]
+    stages = []
+    if config.pose_first:
+        stages.append(Stage("torso", space.mask("T", "root", "torso"), iters(0.15 * coarse), n, level=0, spread=1.0))
+        stages.append(Stage("limbs0", limbs, iters(0.15 * coarse), n, level=0, spread=1.0))
+        stages.append(Stage("shape+torso", first, iters(0.2 * coarse), n, level=0, spread=0.7))
+    else:
+        stages.append(Stage("shape+torso", first, iters(0.35 * coarse), n, level=0, spread=1.0))
     if config.limb_partitions:
         names = np.asarray(space.names)
         sides = [limbs & np.char.startswith(names.astype(str), f"{side}_") for side in ("l", "r")]
@@ -211,7 +242,8 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
         for k, p in enumerate(parts):
             stages.append(Stage(f"limb{k}", p, iters(0.30 * coarse / len(parts)), n, level=0, spread=1.0))
     else:
-        stages.append(Stage("limbs", limbs, iters(0.30 * coarse), n, level=0, spread=1.0))
+        stages.append(Stage("limbs", limbs, iters((0.15 if config.pose_first else 0.30) * coarse), n, level=0,
+                            spread=0.6 if config.pose_first else 1.0))
     stages.append(Stage("all", every, iters(0.35 * coarse), n, level=0, spread=0.4))
     if fine > 0:
         stages.append(Stage("fine", every, iters(fine), n, level=1, spread=0.15))
@@ -257,7 +289,7 @@ def shape_directions(model) -> np.ndarray:
 
 def shape_grid_search(cost_fn, space: "BodySpace", x0: np.ndarray, directions: np.ndarray,
                       extent: float = 3.0, steps: int = 7) -> tuple[np.ndarray, float, int]:
-    """Best state on a grid of shapes ``beta = beta_std * sum_k s_k d_k``, s_k in [-extent, extent],
+    """Best state on a grid of shapes ``beta = beta(x0) + beta_std * sum_k s_k d_k``, s_k in [-extent, extent],
     the rest of the state as ``x0``. Returns (x, cost, evaluations)."""
     if len(directions) == 0:
         c = float(cost_fn(x0[None])[0])
@@ -265,7 +297,7 @@ def shape_grid_search(cost_fn, space: "BodySpace", x0: np.ndarray, directions: n
     axes = [np.linspace(-extent, extent, steps)] * len(directions)
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(directions))
     xs = np.repeat(x0[None], len(grid), axis=0)
-    xs[:, :space.n_betas] = (grid @ directions) * space.beta_std
+    xs[:, :space.n_betas] = x0[:space.n_betas] + (grid @ directions) * space.beta_std
     xs = np.clip(xs, space.lower, space.upper)
     c = np.asarray(cost_fn(xs), dtype=np.float64)
     i = int(np.argmin(c))
@@ -349,6 +381,127 @@ def compensated_directions(model, space: BodySpace, x: np.ndarray, parts=(0,), a
             d[space.n_betas + comp] = c
             out.append(d)
     return np.array(out).reshape(-1, space.dim)
+
+
+def _swap_sides(names) -> np.ndarray:
+    """Index map of names with their 'l_' / 'r_' prefixes exchanged (the others map to themselves)."""
+    names = list(names)
+    swap = {"l_": "r_", "r_": "l_"}
+    return np.array([names.index(swap[n[:2]] + n[2:]) if n[:2] in swap and swap[n[:2]] + n[2:] in names else i
+                     for i, n in enumerate(names)])
+
+
+def twin_state(model, space: BodySpace, x: np.ndarray, prior: float = 0.02) -> np.ndarray | None:
+    """The front/back twin of a state: the body turned by pi with each joint where its left/right
+    counterpart was (so the silhouettes nearly agree), within the joint limits.
+
+    Solved by least squares on the named joint centres (``model.joints_batch``) from
+    :func:`scapecap.body.skeleton.front_back_twin` (turned by pi, limbs swapped), with a weak pull
+    (``prior`` m per radian) to that start for the angles the joints do not fix (twists, hands).
+    Knees and elbows cannot bend the other way, so the twin is a different, anatomically
+    plausible body: the hypothesis a silhouette tracker confuses with the truth. Shape kept.
+    None when the model is not on the 35-DOF skeleton or has no ``joints_batch``.
+    """
+    from scipy.optimize import least_squares
+
+    from scapecap.body import skeleton as sk
+
+    if space.n_dof != sk.N_POSE or not hasattr(model, "joints_batch"):
+        return None
+    b, p, t = space.split(x)
+    names = list(getattr(model, "joint_names", []))
+    target = np.asarray(model.joints_batch(b[None], p[None], t[None])[0], dtype=np.float64)[_swap_sides(names)]
+    q0 = np.concatenate([sk.front_back_twin(p), t])
+    lo = np.concatenate([space.lower[space.n_betas:space.n_betas + space.n_dof], np.full(3, -np.inf)])
+    hi = np.concatenate([space.upper[space.n_betas:space.n_betas + space.n_dof], np.full(3, np.inf)])
+    start = np.clip(q0, lo + 1e-9, hi - 1e-9)
+
+    def residual(q):
+        j = np.asarray(model.joints_batch(b[None], q[None, :-3], q[None, -3:])[0], dtype=np.float64)
+        return np.concatenate([(j - target).ravel(), prior * (q[:-3] - start[:-3])])
+
+    sol = least_squares(residual, start, bounds=(lo, hi), diff_step=1e-4, max_nfev=200)
+    return space.join(b, sol.x[:-3], sol.x[-3:])
+
+
+#: Limb chains for :func:`chain_candidates`: (middle angle, upper joint's angles, end joint kept still).
+LIMB_CHAINS = tuple((f"{s}_{mid}_flex", tuple(f"{s}_{up}_{a}" for a in axes), f"{s}_{end}")
+                    for s in ("l", "r") for mid, up, axes, end in
+                    (("elbow", "shoulder", ("flex", "abd", "twist"), "wrist"),
+                     ("knee", "hip", ("flex", "abd", "twist"), "ankle")))
+
+
+def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6, points: int = 9,
+                     iterations: int = 6, damping: float = 1e-3) -> list:
+    """For each limb (:data:`LIMB_CHAINS`): states with the elbow (knee) bent to ``points`` values
+    over ``+- width`` rad and the shoulder (hip) turned so the wrist (ankle) stays where it is.
+
+    This is the move a silhouette fit cannot make one angle at a time: a straighter elbow with
+    the shoulder compensating puts the hand in the same place (and the shape then shortens the
+    arm). The shoulder angles are solved by Gauss-Newton on the end joint's position (named
+    joints of ``model.joints_batch``; finite differences; ``damping`` m^2), within the joint limits.
+
+    Returns a list of (K, D) arrays (one per chain found in the model's names; K <= points).
+    """
+    if not hasattr(model, "joints_batch"):
+        return []
+    names = list(space.names)
+    jnames = list(getattr(model, "joint_names", []))
+    b0 = space.n_betas
+    out = []
+    for mid, ups, end in LIMB_CHAINS:
+        if mid not in names or end not in jnames or not all(u in names for u in ups):
+            continue
+        m, us, e = names.index(mid), [names.index(u) for u in ups], jnames.index(end)
+        vals = np.clip(x[m] + np.linspace(-width, width, points), space.lower[m], space.upper[m])
+        vals = np.unique(vals)
+        vals = vals[np.abs(vals - x[m]) > 1e-6]
+        if len(vals) == 0:
+            continue
+        xs = np.repeat(x[None], len(vals), axis=0)
+        xs[:, m] = vals
+
+        def ends(states):
+            b, p, t = space.split(states)
+            return np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[:, e]
+
+        target = ends(x[None])[0]
+        eps = 1e-4
+        for _ in range(iterations):
+            base = ends(xs)  # (K, 3)
+            pert = np.repeat(xs[:, None], len(us), axis=1)  # (K, 3, D)
+            for j, u in enumerate(us):
+                pert[:, j, u] += eps
+            jac = (ends(pert.reshape(-1, space.dim)).reshape(len(xs), len(us), 3) - base[:, None]) / eps
+            # damped Gauss-Newton (the end joint may be out of reach: then as near as it gets)
+            jtj = np.einsum("kac,kbc->kab", jac, jac) + damping * np.eye(len(us))
+            d = np.linalg.solve(jtj, np.einsum("kac,kc->ka", jac, target - base)[..., None])[..., 0]
+            xs[:, us] += np.clip(d, -0.3, 0.3)
+            xs[:, us] = np.clip(xs[:, us], space.lower[us], space.upper[us])
+        out.append(xs)
+    return out
+
+
+def chain_scans(cost_fn, model, space: BodySpace, x: np.ndarray, cost: float, sweeps: int = 1, width: float = 0.6,
+                points: int = 9, progress=None) -> tuple[np.ndarray, float, int, list]:
+    """Global line searches along the limb chains: ``sweeps`` times, for each chain the best of
+    :func:`chain_candidates` (batch ``cost_fn``), kept where it lowers ``cost``.
+
+    Returns (x (D,), cost, evaluations, history [(evaluations, best cost)]).
+    """
+    x, cost = np.array(x, dtype=np.float64), float(cost)
+    evals, hist = 0, []
+    for _ in range(max(0, int(sweeps))):
+        for cand in chain_candidates(model, space, x, width, points):
+            c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
+            evals += len(cand)
+            if progress is not None:
+                progress(len(cand))
+            i = int(np.argmin(c))
+            if c[i] < cost:
+                x, cost = cand[i].copy(), float(c[i])
+            hist.append((evals, cost))
+    return x, cost, evals, hist
 
 
 def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64, beta_map=None) -> Callable[[np.ndarray], np.ndarray]:
@@ -458,10 +611,38 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         x0, _, n = shape_grid_search(cost_fns[0], space, x0, shape_directions(model), config.shape_grid_extent,
                                      config.shape_grid)
         extra += n
-    res = importance_search(cost_fns, x0, std0, lower, upper, stages, rng, prior_mean=np.zeros(space.dim),
-                            prior_std=prior_std, survival=config.survival, progress=progress)
-    evaluations = res.evaluations + extra
-    history = [[1, init_cost, 2]] + [[int(e) + extra, float(c), int(lv)] for e, c, lv in res.history]
+    history = [[1, init_cost, 2]]
+
+    def search(start, stage_list):
+        nonlocal extra
+        r = importance_search(cost_fns, start, std0, lower, upper, stage_list, rng, prior_mean=np.zeros(space.dim),
+                              prior_std=prior_std, survival=config.survival, progress=progress)
+        history.extend([int(e) + extra, float(c), int(lv)] for e, c, lv in r.history)
+        extra += r.evaluations
+        return r
+
+    twin = twin_state(model, space, x0) if config.twin else None
+    if twin is not None and stages and stages[0].iterations >= 2:
+        # front/back: a short first stage from the tracked state and from its twin; the better goes on
+        probe = max(1, stages[0].iterations // 3)
+        first = replace(stages[0], iterations=probe)
+        probes = [search(s0, [first]) for s0 in (x0, np.clip(twin, lower, upper))]
+        x0 = min(probes, key=lambda r: r.cost).best
+        left = stages[0].iterations - 2 * probe
+        stages = ([replace(stages[0], iterations=left)] if left > 0 else []) + list(stages[1:])
+    names = [st.name for st in stages]
+    if config.scans > 0 and config.scan_before in names and names.index(config.scan_before) > 0:
+        k = names.index(config.scan_before)
+        r0 = search(x0, stages[:k])
+        x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, r0.best, r0.cost, config.scans,
+                                     config.scan_width, config.scan_points, progress)
+        history.extend([extra + e, c, r0.level] for e, c in hist)
+        extra += n
+        # the scans' evaluations come out of the next stage
+        left = max(1, stages[k].iterations - n // max(stages[k].particles, 1))
+        stages = [replace(stages[k], iterations=left)] + list(stages[k + 1:])
+    res = search(x0, stages)
+    evaluations = extra
     x, cost = res.best, res.cost
     if res.level != 1:
         cost = float(cost_fns[1](x[None])[0])

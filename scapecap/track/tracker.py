@@ -48,13 +48,8 @@ TRANSLATION_DOFS = [N_POSE, N_POSE + 1, N_POSE + 2]
 LEG_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("hip", "knee", "ankle")]
 ARM_HEAD_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("shoulder", "elbow", "wrist")
                  or n.startswith("head_")]
-def _limb(side: str, joints) -> list:
-    return [i for i, n in enumerate(sk.POSE_NAMES) if n.startswith(side + "_") and n.split("_")[1] in joints]
-
-
 #: DOFs of each limb, for the limb-reset hypotheses of a tracked frame.
-LIMBS = {f"{side}_{kind}": _limb(side, joints) for side in ("l", "r")
-         for kind, joints in (("arm", ("shoulder", "elbow", "wrist")), ("leg", ("hip", "knee", "ankle")))}
+LIMBS = {f"{side}_{kind}": sk.limb_dofs(side, kind) for side in ("l", "r") for kind in ("arm", "leg")}
 #: Pose of a limb in the limb-reset hypotheses: the prior's neutral pose (arms hanging).
 LIMB_NEUTRAL = neutral_pose()
 
@@ -82,14 +77,10 @@ def limb_hypotheses(state: np.ndarray) -> np.ndarray:
 
 
 def mirror_state(state: np.ndarray) -> np.ndarray:
-    """The front/back twin of a state: turned by pi, left and right limbs swapped, the torso's and
-    head's sideways lean and twist negated (a pose that casts nearly the same silhouettes)."""
-    v = state.copy()
-    v[ROOT_TWIST] = wrap_angle(v[ROOT_TWIST] + np.pi)
-    for kind in ("arm", "leg"):
-        v[LIMBS[f"l_{kind}"]], v[LIMBS[f"r_{kind}"]] = state[LIMBS[f"r_{kind}"]], state[LIMBS[f"l_{kind}"]]
-    for n in ("torso_lat", "torso_twist", "head_lat", "head_twist"):
-        v[sk.pose_index(n)] = -state[sk.pose_index(n)]
+    """The front/back twin of a state (:func:`scapecap.body.skeleton.front_back_twin` of its pose;
+    T kept): a pose that casts nearly the same silhouettes."""
+    v = np.array(state, dtype=np.float64)
+    v[..., :N_POSE] = sk.front_back_twin(v[..., :N_POSE])
     return v
 
 

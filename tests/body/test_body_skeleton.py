@@ -175,3 +175,19 @@ def test_tpose_arms_horizontal():
     nj = S.named_joints(p, J, N)
     assert nj.shape == (15, 3)
     np.testing.assert_allclose(nj[S.JOINT_NAMES.index("l_wrist")], C[5], atol=1e-12)
+
+
+def test_front_back_twin_turns_swaps_and_is_an_involution():
+    rng = np.random.default_rng(5)
+    pose = rng.uniform(-0.6, 0.6, size=(3, S.N_POSE))
+    twin = S.front_back_twin(pose)
+    k = S.pose_index("root_twist")
+    np.testing.assert_allclose(np.cos(twin[:, k] - pose[:, k]), -1.0, atol=1e-12)
+    for n in ("elbow_flex", "knee_flex", "shoulder_abd", "hip_twist"):
+        np.testing.assert_array_equal(twin[:, S.pose_index("l_" + n)], pose[:, S.pose_index("r_" + n)])
+    np.testing.assert_array_equal(twin[:, S.pose_index("torso_lat")], -pose[:, S.pose_index("torso_lat")])
+    np.testing.assert_array_equal(twin[:, S.pose_index("torso_flex")], pose[:, S.pose_index("torso_flex")])
+    back = S.front_back_twin(twin)
+    np.testing.assert_allclose(np.cos(back - pose), 1.0, atol=1e-12)
+    assert S.limb_dofs("l", "arm") == [S.pose_index(n) for n in S.POSE_NAMES if n.startswith("l_") and
+                                       n.split("_")[1] in ("shoulder", "elbow", "wrist")]

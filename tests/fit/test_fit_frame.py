@@ -64,3 +64,81 @@ def test_fixed_shape_is_kept_and_no_refine(setup):
     r = fit_frame(model, liks, TRUE_POSE, TRUE_T, np.random.default_rng(0), cfg, beta=beta)
     np.testing.assert_array_equal(r.record["betas"], beta)
     assert r.record["refine"]["evaluations"] == 0 and r.record["shared_shape"]
+
+
+@pytest.fixture(scope="module")
+def scape():
+    from scapecap.body.model import DEFAULT_PATH, ScapeModel
+
+    if not DEFAULT_PATH.is_file():
+        pytest.skip("default model not built (make model)")
+    return ScapeModel.load()
+
+
+def _walking_state(space):
+    from scapecap.body import skeleton as sk
+
+    pose = np.zeros(sk.N_POSE)
+    for name, v in (("root_twist", 0.7), ("l_shoulder_flex", 0.4), ("r_shoulder_flex", -0.3), ("l_elbow_flex", 0.5),
+                    ("l_hip_flex", 0.35), ("r_hip_flex", -0.2), ("r_knee_flex", 0.6), ("torso_lat", 0.05)):
+        pose[sk.pose_index(name)] = v
+    return space.join(np.zeros(space.n_betas), pose, [0.2, -0.1, 0.95])
+
+
+def test_twin_state_puts_each_joint_where_its_other_side_was(scape):
+    from scapecap.body import skeleton as sk
+    from scapecap.fit.frame import _swap_sides, twin_state
+
+    space = body_space(scape)
+    x = _walking_state(space)
+    tw = twin_state(scape, space, x)
+    b, p, t = space.split(x)
+    bt, pt, tt = space.split(tw)
+    np.testing.assert_array_equal(bt, b)
+    assert np.all(tw >= space.lower - 1e-9) and np.all(tw <= space.upper + 1e-9)
+    k = sk.pose_index("root_twist")
+    assert np.cos(pt[k] - p[k]) < -0.95  # turned round
+    j = scape.joints(b, p, t)[_swap_sides(scape.joint_names)]
+    jt = scape.joints(bt, pt, tt)
+    err = np.linalg.norm(jt - j, axis=1)
+    names = list(scape.joint_names)
+    assert err[names.index("pelvis")] < 0.02 and err[names.index("neck")] < 0.02, err
+    # a knee bent backward cannot be copied onto a twin facing the other way: a compromise there,
+    # but far nearer than the angles-only twin
+    simple = scape.joints(b, sk.front_back_twin(p), t)
+    assert err.mean() < 0.3 * np.linalg.norm(simple - j, axis=1).mean(), err
+
+
+def test_chain_candidates_bend_the_elbow_and_keep_the_wrist_near(scape):
+    from scapecap.fit.frame import chain_candidates, chain_scans
+
+    space = body_space(scape)
+    x = _walking_state(space)
+    names = list(space.names)
+    cands = chain_candidates(scape, space, x, width=0.6, points=7)
+    assert len(cands) == 4  # two arms, two legs
+    elbow = names.index("l_elbow_flex")
+    arm = cands[0]
+    assert np.ptp(arm[:, elbow]) > 0.8
+    others = np.ones(space.dim, bool)
+    others[[names.index(f"l_{n}") for n in ("elbow_flex", "shoulder_flex", "shoulder_abd", "shoulder_twist")]] = False
+    np.testing.assert_array_equal(arm[:, others], np.repeat(x[None], len(arm), 0)[:, others])
+    wrist = scape.joint_names.index("l_wrist")
+    b, p, t = space.split(arm)
+    moved = np.linalg.norm(scape.joints_batch(b, p, t)[:, wrist] - scape.joints(*space.split(x))[wrist], axis=1)
+    alone = np.repeat(x[None], len(arm), 0)
+    alone[:, elbow] = arm[:, elbow]
+    b, p, t = space.split(alone)
+    unmoved = np.linalg.norm(scape.joints_batch(b, p, t)[:, wrist] - scape.joints(*space.split(x))[wrist], axis=1)
+    # (a straighter elbow makes the arm longer: the wrist cannot stay exactly)
+    assert np.all(moved <= unmoved + 1e-9) and moved.mean() < 0.7 * unmoved.mean()
+    # the scan goes where a cost wants the elbow (here: 0.35 rad more bent), and only if it is better
+
+    def cost(xs):
+        return np.abs(xs[:, elbow] - (x[elbow] + 0.35))
+
+    x2, c2, evals, hist = chain_scans(cost, scape, space, x, float(cost(x[None])[0]), width=0.6, points=13)
+    assert abs(x2[elbow] - (x[elbow] + 0.35)) < 0.06 and c2 < 0.06 and evals > 0 and hist[-1][1] == c2
+    x3, c3, _, _ = chain_scans(cost, scape, space, x, -1.0)
+    np.testing.assert_array_equal(x3, x)
+    assert c3 == -1.0
