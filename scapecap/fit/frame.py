@@ -447,7 +447,6 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
         return []
     names = list(space.names)
     jnames = list(getattr(model, "joint_names", []))
-    b0 = space.n_betas
     out = []
     for mid, ups, end in LIMB_CHAINS:
         if mid not in names or end not in jnames or not all(u in names for u in ups):
