@@ -13,7 +13,8 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 3. ``shape+torso``: beta, T, root and torso/head angles, level 0;
 4. ``limbs``: the limbs again, narrower (or each limb apart: ``limb_partitions``); then the
    limb-chain scans (:func:`chain_scans`: each elbow and knee bent over a wide range, the
-   shoulder or hip following);
+   shoulder or hip following; then longer and shorter upper arms and thighs with the hands and
+   feet kept in place);
 5. ``all``: everything, level 0, narrower;
 6. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
 
@@ -155,7 +156,8 @@ class FitConfig:
     scans, scan_width, scan_points : sweeps of :func:`chain_scans` (0: off) before the stage
         named ``scan_before``: each elbow and knee bent to ``scan_points`` values over
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
-        that stage.
+        that stage. ``scan_lengths`` adds the limb-length moves (:func:`length_candidates`:
+        longer or shorter upper arms and thighs, the hands and feet kept in place).
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -187,6 +189,7 @@ class FitConfig:
     scan_width: float = 0.6
     scan_points: int = 9
     scan_before: str = "all"
+    scan_lengths: bool = True
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -431,15 +434,41 @@ LIMB_CHAINS = tuple((f"{s}_{mid}_flex", tuple(f"{s}_{up}_{a}" for a in axes), f"
                      ("knee", "hip", ("flex", "abd", "twist"), "ankle")))
 
 
-def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6, points: int = 9,
-                     iterations: int = 6, damping: float = 1e-3) -> list:
+def keep_joints(model, space: BodySpace, xs: np.ndarray, dofs, joints, target: np.ndarray, iterations: int = 6,
+                damping: float = 1e-3) -> np.ndarray:
+    """Turn the angles ``dofs`` of states xs (K, D) so that the named joints ``joints`` (indices
+    in ``model.joint_names``) come to ``target`` (len(joints), 3) meters: damped Gauss-Newton
+    (``damping`` m^2; finite differences of ``model.joints_batch``), steps capped at 0.3 rad,
+    within the joint limits. A target out of reach ends as near as it gets. Returns (K, D)."""
+    xs = np.array(xs, dtype=np.float64)
+    dofs, joints = list(dofs), list(joints)
+    eps = 1e-4
+
+    def ends(states):
+        b, p, t = space.split(states)
+        return np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[:, joints].reshape(len(states), -1)
+
+    goal = np.asarray(target, dtype=np.float64).reshape(-1)
+    for _ in range(iterations):
+        base = ends(xs)  # (K, 3J)
+        pert = np.repeat(xs[:, None], len(dofs), axis=1)  # (K, A, D)
+        for j, u in enumerate(dofs):
+            pert[:, j, u] += eps
+        jac = (ends(pert.reshape(-1, space.dim)).reshape(len(xs), len(dofs), -1) - base[:, None]) / eps
+        jtj = np.einsum("kac,kbc->kab", jac, jac) + damping * np.eye(len(dofs))
+        d = np.linalg.solve(jtj, np.einsum("kac,kc->ka", jac, goal - base)[..., None])[..., 0]
+        xs[:, dofs] = np.clip(xs[:, dofs] + np.clip(d, -0.3, 0.3), space.lower[dofs], space.upper[dofs])
+    return xs
+
+
+def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6, points: int = 9) -> list:
     """For each limb (:data:`LIMB_CHAINS`): states with the elbow (knee) bent to ``points`` values
-    over ``+- width`` rad and the shoulder (hip) turned so the wrist (ankle) stays where it is.
+    over ``+- width`` rad and the shoulder (hip) turned so the wrist (ankle) stays where it is
+    (:func:`keep_joints`).
 
     This is the move a silhouette fit cannot make one angle at a time: a straighter elbow with
     the shoulder compensating puts the hand in the same place (and the shape then shortens the
-    arm). The shoulder angles are solved by Gauss-Newton on the end joint's position (named
-    joints of ``model.joints_batch``; finite differences; ``damping`` m^2), within the joint limits.
+    arm).
 
     Returns a list of (K, D) arrays (one per chain found in the model's names; K <= points).
     """
@@ -459,47 +488,109 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
             continue
         xs = np.repeat(x[None], len(vals), axis=0)
         xs[:, m] = vals
+        b, p, t = space.split(x[None])
+        target = np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[0, [e]]
+        out.append(keep_joints(model, space, xs, us, [e], target))
+    return out
 
-        def ends(states):
-            b, p, t = space.split(states)
-            return np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[:, e]
 
-        target = ends(x[None])[0]
-        eps = 1e-4
-        for _ in range(iterations):
-            base = ends(xs)  # (K, 3)
-            pert = np.repeat(xs[:, None], len(us), axis=1)  # (K, 3, D)
-            for j, u in enumerate(us):
-                pert[:, j, u] += eps
-            jac = (ends(pert.reshape(-1, space.dim)).reshape(len(xs), len(us), 3) - base[:, None]) / eps
-            # damped Gauss-Newton (the end joint may be out of reach: then as near as it gets)
-            jtj = np.einsum("kac,kbc->kab", jac, jac) + damping * np.eye(len(us))
-            d = np.linalg.solve(jtj, np.einsum("kac,kc->ka", jac, target - base)[..., None])[..., 0]
-            xs[:, us] += np.clip(d, -0.3, 0.3)
-            xs[:, us] = np.clip(xs[:, us], space.lower[us], space.upper[us])
-        out.append(xs)
+def limb_length_directions(model) -> dict:
+    """{'arms': (B,), 'legs': (B,)} unit directions in whitened shape space that lengthen the
+    upper arms (shoulder to elbow) and the thighs (hip to knee) fastest at a fixed body height
+    (orthogonal to the height direction of :func:`shape_directions`). Empty when the model has
+    no ``rest_joints`` / named joints for them."""
+    names = list(getattr(model, "joint_names", []))
+    need = ("l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_hip", "r_hip", "l_knee", "r_knee")
+    if not hasattr(model, "rest_joints") or not all(n in names for n in need) or not hasattr(model, "n_parts"):
+        return {}
+    nb = int(model.n_betas)
+    std = np.asarray(model.beta_std, dtype=np.float64)
+    off = int(model.n_parts)
+    ix = {n: off + names.index(n) for n in need}
+
+    def lengths(beta):
+        j = np.asarray(model.rest_joints(beta[None])[0], dtype=np.float64)
+        if j.shape[0] <= max(ix.values()):
+            return None
+        ua = sum(np.linalg.norm(j[ix[f"{s}_shoulder"]] - j[ix[f"{s}_elbow"]]) for s in "lr")
+        th = sum(np.linalg.norm(j[ix[f"{s}_hip"]] - j[ix[f"{s}_knee"]]) for s in "lr")
+        return np.array([ua, th])
+
+    f0 = lengths(np.zeros(nb))
+    if f0 is None:
+        return {}
+    g = np.stack([lengths(np.eye(nb)[k] * std[k]) - f0 for k in range(nb)], axis=1)  # (2, B) per std
+    dirs = shape_directions(model)
+    h = dirs[0] if len(dirs) else np.zeros(nb)
+    out = {}
+    for key, row in zip(("arms", "legs"), g):
+        d = row - (row @ h) * h
+        n = np.linalg.norm(d)
+        if n > 1e-12:
+            out[key] = d / n
+    return out
+
+
+def length_candidates(model, space: BodySpace, x: np.ndarray, steps=(-1.0, -0.5, 0.5, 1.0)) -> list:
+    """Longer or shorter upper arms (thighs), by ``steps`` prior stds along
+    :func:`limb_length_directions`, with both shoulders and elbows (hips and knees) turned so
+    the wrists (ankles) stay where they are (:func:`keep_joints`): the hand stays, the elbow
+    bends more or less. Returns a list of (len(steps), D) arrays (arms, legs)."""
+    dirs = getattr(model, "_fit_length_directions", None)
+    if dirs is None:
+        dirs = limb_length_directions(model)
+        try:
+            model._fit_length_directions = dirs
+        except AttributeError:  # pragma: no cover
+            pass
+    names = list(space.names)
+    jnames = list(getattr(model, "joint_names", []))
+    out = []
+    for key, joints, ends in (("arms", ("shoulder_flex", "shoulder_abd", "shoulder_twist", "elbow_flex"), "wrist"),
+                              ("legs", ("hip_flex", "hip_abd", "hip_twist", "knee_flex"), "ankle")):
+        dofs = [f"{s}_{j}" for s in "lr" for j in joints]
+        end = [f"{s}_{ends}" for s in "lr"]
+        if key not in dirs or not all(d in names for d in dofs) or not all(e in jnames for e in end):
+            continue
+        e = [jnames.index(n) for n in end]
+        b, p, t = space.split(x[None])
+        target = np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[0, e]
+        xs = np.repeat(x[None], len(steps), axis=0)
+        xs[:, :space.n_betas] += np.outer(steps, dirs[key] * space.beta_std)
+        xs[:, :space.n_betas] = np.clip(xs[:, :space.n_betas], space.lower[:space.n_betas],
+                                        space.upper[:space.n_betas])
+        out.append(keep_joints(model, space, xs, [names.index(d) for d in dofs], e, target))
     return out
 
 
 def chain_scans(cost_fn, model, space: BodySpace, x: np.ndarray, cost: float, sweeps: int = 1, width: float = 0.6,
-                points: int = 9, progress=None) -> tuple[np.ndarray, float, int, list]:
-    """Global line searches along the limb chains: ``sweeps`` times, for each chain the best of
-    :func:`chain_candidates` (batch ``cost_fn``), kept where it lowers ``cost``.
+                points: int = 9, lengths: bool = True, progress=None) -> tuple[np.ndarray, float, int, list]:
+    """Global line searches along the limbs: ``sweeps`` times, for each limb chain the best of
+    :func:`chain_candidates`, then (``lengths``) for the arms and the legs the best of
+    :func:`length_candidates`; each kept where it lowers ``cost`` (batch ``cost_fn``).
 
     Returns (x (D,), cost, evaluations, history [(evaluations, best cost)]).
     """
     x, cost = np.array(x, dtype=np.float64), float(cost)
     evals, hist = 0, []
+
+    def consider(cand):
+        nonlocal x, cost, evals
+        c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
+        evals += len(cand)
+        if progress is not None:
+            progress(len(cand))
+        i = int(np.argmin(c))
+        if c[i] < cost:
+            x, cost = cand[i].copy(), float(c[i])
+        hist.append((evals, cost))
+
     for _ in range(max(0, int(sweeps))):
         for cand in chain_candidates(model, space, x, width, points):
-            c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
-            evals += len(cand)
-            if progress is not None:
-                progress(len(cand))
-            i = int(np.argmin(c))
-            if c[i] < cost:
-                x, cost = cand[i].copy(), float(c[i])
-            hist.append((evals, cost))
+            consider(cand)
+        if lengths:
+            for cand in length_candidates(model, space, x):
+                consider(cand)
     return x, cost, evals, hist
 
 
@@ -621,8 +712,9 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         return r
 
     twin = twin_state(model, space, x0) if config.twin else None
-    if twin is not None and stages and stages[0].iterations >= 2:
+    if twin is not None and stages:
         # front/back: a short first stage from the tracked state and from its twin; the better goes on
+        # (at least one iteration each, so a tiny budget may get one iteration more)
         probe = max(1, stages[0].iterations // 3)
         first = replace(stages[0], iterations=probe)
         probes = [search(s0, [first]) for s0 in (x0, np.clip(twin, lower, upper))]
@@ -634,7 +726,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         k = names.index(config.scan_before)
         r0 = search(x0, stages[:k])
         x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, r0.best, r0.cost, config.scans,
-                                     config.scan_width, config.scan_points, progress)
+                                     config.scan_width, config.scan_points, config.scan_lengths, progress)
         history.extend([extra + e, c, r0.level] for e, c in hist)
         extra += n
         # the scans' evaluations come out of the next stage

@@ -142,3 +142,74 @@ def test_chain_candidates_bend_the_elbow_and_keep_the_wrist_near(scape):
     x3, c3, _, _ = chain_scans(cost, scape, space, x, -1.0)
     np.testing.assert_array_equal(x3, x)
     assert c3 == -1.0
+
+
+def test_length_candidates_lengthen_the_upper_arm_and_keep_the_hands(scape):
+    from scapecap.fit.frame import length_candidates, limb_length_directions, shape_directions
+
+    space = body_space(scape)
+    x = _walking_state(space)
+    dirs = limb_length_directions(scape)
+    assert set(dirs) == {"arms", "legs"}
+    h = shape_directions(scape)[0]
+    for d in dirs.values():
+        assert abs(np.linalg.norm(d) - 1) < 1e-9 and abs(d @ h) < 1e-9  # at a fixed height
+    arms, legs = length_candidates(scape, space, x, steps=(-1.0, 1.0))
+    names = list(scape.joint_names)
+    off = scape.n_parts
+
+    def upper_arm(states):
+        b = space.split(states)[0]
+        j = scape.rest_joints(b)
+        return np.linalg.norm(j[:, off + names.index("l_shoulder")] - j[:, off + names.index("l_elbow")], axis=1)
+
+    ua = upper_arm(arms)
+    assert ua[1] - ua[0] > 0.01  # 2 prior stds lengthen the upper arm by more than 1 cm
+    b, p, t = space.split(arms)
+    j = scape.joints_batch(b, p, t)
+    j0 = scape.joints(*space.split(x))
+    for n in ("l_wrist", "r_wrist"):
+        assert np.linalg.norm(j[:, names.index(n)] - j0[names.index(n)], axis=1).max() < 0.005
+    assert np.all(np.abs(arms[:, space.names.index("l_elbow_flex")] - x[space.names.index("l_elbow_flex")]) > 1e-3)
+    b, p, t = space.split(legs)
+    j = scape.joints_batch(b, p, t)
+    assert np.linalg.norm(j[:, names.index("l_ankle")] - j0[names.index("l_ankle")], axis=1).max() < 0.005
+
+
+def test_fit_turns_a_front_back_confused_start_round(scape):
+    """A tracker that has the subject facing backwards: the twin start finds the right heading."""
+    from scapecap.body import skeleton as sk
+    from scapecap.fit.frame import twin_state
+
+    space = body_space(scape)
+    x = _walking_state(space)
+    b, p, t = space.split(x)
+    cams = ring_cameras(4, (200, 150), radius_m=3.5)
+    r = SilhouetteRenderer(cams, scape.faces)
+    masks = r.render(scape.mesh(b, p, t))
+    r.release()
+    liks = (Likelihood(cams, masks, scape.lowres.faces, 0.5, a=0.5), Likelihood(cams, masks, scape.lowres.faces, 1.0, a=0.5),
+            Likelihood(cams, masks, scape.faces, 1.0, a=0.5))
+    try:
+        flipped = twin_state(scape, space, x)
+        _, pf, tf = space.split(flipped)
+        k = sk.pose_index("root_twist")
+        res = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), FitConfig(evaluations=400, shape_grid=3))
+    finally:
+        for lk in liks:
+            lk.release()
+    fitted = space.split(res.x)[1]
+    assert np.cos(fitted[k] - p[k]) > np.cos(0.4), (fitted[k], p[k])
+    assert res.record["precision"] > 0.85 and res.record["recall"] > 0.85
+
+
+def test_default_stages_put_the_pose_before_the_shape():
+    s = body_space(ToyModel())
+    shape = s.mask("shape")
+    stages, refine = default_stages(s, FitConfig(evaluations=1500))
+    names = [st.name for st in stages]
+    assert names == ["torso", "limbs0", "shape+torso", "limbs", "all", "fine"]
+    assert not stages[0].active[shape].any() and not stages[1].active[shape].any() and stages[2].active[shape].all()
+    assert abs(sum(st.evaluations for st in stages) + refine - 1500) < 20
+    old = [st.name for st in default_stages(s, FitConfig(evaluations=1500, pose_first=False))[0]]
+    assert old == ["shape+torso", "limbs", "all", "fine"]
