@@ -717,8 +717,11 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         # (at least one iteration each, so a tiny budget may get one iteration more)
         probe = max(1, stages[0].iterations // 3)
         first = replace(stages[0], iterations=probe)
+        mark = len(history)
         probes = [search(s0, [first]) for s0 in (x0, np.clip(twin, lower, upper))]
         x0 = min(probes, key=lambda r: r.cost).best
+        for h in history[mark:]:  # the convergence curve: best so far over both probes
+            h[1] = min(h[1], min(g[1] for g in history[mark:] if g[0] <= h[0]))
         left = stages[0].iterations - 2 * probe
         stages = ([replace(stages[0], iterations=left)] if left > 0 else []) + list(stages[1:])
     names = [st.name for st in stages]
@@ -726,7 +729,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         k = names.index(config.scan_before)
         r0 = search(x0, stages[:k])
         x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, r0.best, r0.cost, config.scans,
-                                     config.scan_width, config.scan_points, config.scan_lengths, progress)
+                                     config.scan_width, config.scan_points, config.scan_lengths and not fixed,
+                                     progress)
         history.extend([extra + e, c, r0.level] for e, c in hist)
         extra += n
         # the scans' evaluations come out of the next stage

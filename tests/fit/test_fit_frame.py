@@ -176,11 +176,9 @@ def test_length_candidates_lengthen_the_upper_arm_and_keep_the_hands(scape):
     assert np.linalg.norm(j[:, names.index("l_ankle")] - j0[names.index("l_ankle")], axis=1).max() < 0.005
 
 
-def test_fit_turns_a_front_back_confused_start_round(scape):
-    """A tracker that has the subject facing backwards: the twin start finds the right heading."""
-    from scapecap.body import skeleton as sk
-    from scapecap.fit.frame import twin_state
-
+@pytest.fixture(scope="module")
+def scape_frame(scape):
+    """The walking state's silhouettes in 4 small views, and the three likelihood levels."""
     space = body_space(scape)
     x = _walking_state(space)
     b, p, t = space.split(x)
@@ -190,17 +188,35 @@ def test_fit_turns_a_front_back_confused_start_round(scape):
     r.release()
     liks = (Likelihood(cams, masks, scape.lowres.faces, 0.5, a=0.5), Likelihood(cams, masks, scape.lowres.faces, 1.0, a=0.5),
             Likelihood(cams, masks, scape.faces, 1.0, a=0.5))
-    try:
-        flipped = twin_state(scape, space, x)
-        _, pf, tf = space.split(flipped)
-        k = sk.pose_index("root_twist")
-        res = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), FitConfig(evaluations=400, shape_grid=3))
-    finally:
-        for lk in liks:
-            lk.release()
+    yield space, x, liks
+    for lk in liks:
+        lk.release()
+
+
+def test_fit_turns_a_front_back_confused_start_round(scape, scape_frame):
+    """A tracker that has the subject facing backwards: the twin start finds the right heading
+    (without it, this start stays turned round)."""
+    from scapecap.body import skeleton as sk
+    from scapecap.fit.frame import twin_state
+
+    space, x, liks = scape_frame
+    p = space.split(x)[1]
+    _, pf, tf = space.split(twin_state(scape, space, x))
+    k = sk.pose_index("root_twist")
+    res = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), FitConfig(evaluations=400, shape_grid=3))
     fitted = space.split(res.x)[1]
     assert np.cos(fitted[k] - p[k]) > np.cos(0.4), (fitted[k], p[k])
     assert res.record["precision"] > 0.85 and res.record["recall"] > 0.85
+    curve = [h[1] for h in res.record["history"] if h[2] == 0]
+    assert all(b <= a + 1e-15 for a, b in zip(curve, curve[1:]))  # best so far, across the twin probes too
+
+
+def test_scans_keep_a_fixed_shape(scape, scape_frame):
+    space, x, liks = scape_frame
+    b, p, t = space.split(x)
+    beta = np.full(space.n_betas, 0.1) * space.beta_std
+    res = fit_frame(scape, liks, p + 0.05, t, np.random.default_rng(1), FitConfig(evaluations=200), beta=beta)
+    np.testing.assert_array_equal(space.split(res.x)[0], beta)
 
 
 def test_default_stages_put_the_pose_before_the_shape():
