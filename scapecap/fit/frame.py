@@ -149,8 +149,8 @@ class FitConfig:
     pose_first : search the pose before the shape: ``torso`` (root, torso, T) and ``limbs0`` at
         the grid's shape, then ``shape+torso`` (default_stages). Otherwise the shape goes first
         and fits itself to the tracker's limb errors (short arms for too-straight elbows): on 3
-        synthesized takes x 3 seeds, pose first cut the arm span error from -69 to -47 mm and the
-        height error from -39 to -27 mm.
+        synthesized takes x 3 seeds, pose first cut the arm span error (mean over the takes) from
+        -78 to -61 mm and the height error from -39 to -25 mm.
     twin : also try the front/back twin of the tracked pose (:func:`twin_state`): the first
         stage runs a third of its iterations from each, the better start goes on.
     scans, scan_width, scan_points : sweeps of :func:`chain_scans` (0: off) before the stage
