@@ -220,8 +220,10 @@ def front_back_twin(pose) -> np.ndarray:
     """The front/back twin of poses (..., P): turned by pi about the vertical axis (root twist),
     left and right limbs swapped, the torso's and head's sideways lean and twist negated.
 
-    It casts nearly the same silhouettes as the pose itself (the classic front/back ambiguity
-    of silhouettes), so searches try both. Radians; the root twist is wrapped to [-pi, pi).
+    The angles-only candidate for the front/back confusion of silhouettes: limb flexions are
+    kept, so the limbs point the other way in the world and a detailed body's silhouettes differ
+    (``scapecap.fit.frame.twin_state`` solves for joints where the other side's were, starting
+    here). Radians; the root twist is wrapped to [-pi, pi).
     """
     from scapecap.geometry.rotations import wrap_angle
 

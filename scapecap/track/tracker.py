@@ -78,7 +78,7 @@ def limb_hypotheses(state: np.ndarray) -> np.ndarray:
 
 def mirror_state(state: np.ndarray) -> np.ndarray:
     """The front/back twin of a state (:func:`scapecap.body.skeleton.front_back_twin` of its pose;
-    T kept): a pose that casts nearly the same silhouettes."""
+    T kept): the tracker's candidate for a body facing the other way."""
     v = np.array(state, dtype=np.float64)
     v[..., :N_POSE] = sk.front_back_twin(v[..., :N_POSE])
     return v
