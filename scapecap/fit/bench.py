@@ -74,6 +74,7 @@ def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tup
 
 def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) -> list[dict]:
     from scapecap.fit.evaluate import evaluate_take
+    from scapecap.fit.frame import FitConfig
 
     t0 = time.perf_counter()
     _invoke("scapecap.fit.cli", [take, "-o", out, "--views", 4, "--jobs", jobs, "--evaluations", ev, "--force", *extra])
@@ -97,7 +98,8 @@ def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) 
          "unit": "mm", "target": "<= 10"},
         {"name": f"fit{tag}: mean joint error", "value": round(m["joint_mm"] or float("nan"), 1), "unit": "mm",
          "target": ""},
-        {"name": f"fit{tag}: seconds per frame ({ev} evaluations, --jobs {jobs}, wall / frames)",
+        {"name": f"fit{tag}: seconds per frame ({ev} evaluations x {FitConfig.rounds} rounds, --jobs {jobs}, "
+                 f"wall / frames)",
          "value": round(wall / n, 2), "unit": "s", "target": "<= 10" if not extra else ""},
     ]
     return rows

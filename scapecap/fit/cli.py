@@ -17,7 +17,9 @@ from scapecap.fit.frame import FitConfig
 @click.option("--jobs", type=int, default=1, show_default=True, help="Frames fitted in parallel processes.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
-              help="Likelihood evaluations per frame.")
+              help="Likelihood evaluations per search round (the paper: about 1,500).")
+@click.option("--rounds", type=click.IntRange(min=1), default=FitConfig.rounds, show_default=True,
+              help="Search rounds per frame, each from the previous round's pose (1: the paper's single search).")
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
               help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
@@ -28,8 +30,8 @@ from scapecap.fit.frame import FitConfig
               help="SCAPE model file (default: the embedded model).")
 @click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
               help="Initial poses (default: TAKE/track/cylinders.json).")
-def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, particles, a, shared_shape, no_refine, force,
-            model_path, track_path):
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, a, shared_shape, no_refine,
+            force, model_path, track_path):
     """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
 
     Writes out/fit/<frame>.json and .ply, out/overlays/<frame>.jpg, out/convergence.png and
@@ -39,7 +41,7 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, part
 
     from scapecap.fit.run import fit_take, summary_table
 
-    config = FitConfig(evaluations=evaluations, particles=particles, refine=not no_refine, a=a)
+    config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, refine=not no_refine, a=a)
     bar = tqdm(desc="fit", unit="frame", leave=True, delay=1.0)  # no bar for an input error at once
 
     def on_frame(frame, rec, err):

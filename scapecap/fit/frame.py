@@ -19,6 +19,8 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 6. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
 
 (``pose_first=False`` gives the older order: ``shape+torso``, ``limbs``, ``all``, ``fine``.)
+That is one round (:func:`fit_round`); :func:`fit_frame` runs ``rounds`` of them, each from the
+best pose so far, and keeps the lowest cost.
 
 then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
 plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it lowers
@@ -158,6 +160,11 @@ class FitConfig:
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
         that stage. ``scan_lengths`` adds the limb-length moves (:func:`length_candidates`:
         longer or shorter upper arms and thighs, the hands and feet kept in place).
+    rounds : searches per frame (:func:`fit_frame`), each from the previous one's pose and
+        translation with the shape afresh; ``evaluations`` is the budget of one round. On the 3
+        takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
+        cut the surface distance from 9.5 / 13.1 / 26.6 to 8.3 / 10.2 / 22.5 mm; two rounds of
+        750 were worse than one of 1,500 on the surface distance.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -190,6 +197,7 @@ class FitConfig:
     scan_points: int = 9
     scan_before: str = "all"
     scan_lengths: bool = True
+    rounds: int = 2
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -637,7 +645,44 @@ class FrameFit:
 def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np.random.Generator,
               config: FitConfig = FitConfig(), beta=None, frame: str = "", stages=None,
               progress: Callable[[int], None] | None = None) -> FrameFit:
-    """Fit shape and pose to one frame.
+    """Fit shape and pose to one frame: ``config.rounds`` searches (:func:`fit_round`), each
+    from the best pose and translation so far (the shape starts afresh at the grid); the lowest
+    full-resolution cost wins.
+
+    Parameters and result as :func:`fit_round`; the record's evaluations, seconds and history
+    cover every round (each round's curve after the previous one's, every level's costs the best
+    so far), and ``rounds`` lists each round's {evaluations, cost, seconds}.
+    """
+    t0 = time.perf_counter()
+    one = replace(config, rounds=1)
+    best, rounds, history, spent, first_init = None, [], [], 0, None
+    pose, trans = init_pose, init_translation
+    space = body_space(model)
+    for k in range(max(1, int(config.rounds))):
+        res = fit_round(model, likelihoods, pose, trans, rng, one, beta=beta, frame=frame, stages=stages,
+                        progress=progress)
+        r = res.record
+        if k == 0:
+            first_init = float(r["init_cost"])  # the tracked start's cost
+        history.extend([h[0] + spent, h[1], h[2]] for h in r["history"])
+        spent += int(r["evaluations"])
+        rounds.append({"evaluations": int(r["evaluations"]), "cost": float(r["cost"]), "seconds": float(r["seconds"])})
+        if best is None or r["cost"] < best.record["cost"]:
+            best = res
+        _, pose, trans = space.split(best.x)
+    lowest = {}
+    for h in history:  # best so far per level
+        h[1] = lowest[h[2]] = min(h[1], lowest.get(h[2], np.inf))
+    rec = dict(best.record)
+    rec.update(init_cost=first_init, evaluations=spent, seconds=float(time.perf_counter() - t0), history=history,
+               rounds=rounds)
+    return FrameFit(x=best.x, vertices=best.vertices, record=rec)
+
+
+def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np.random.Generator,
+              config: FitConfig = FitConfig(), beta=None, frame: str = "", stages=None,
+              progress: Callable[[int], None] | None = None) -> FrameFit:
+    """One search for shape and pose of a frame (the module docstring's schedule).
 
     Parameters
     ----------
