@@ -650,8 +650,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     full-resolution cost wins.
 
     Parameters and result as :func:`fit_round`; the record's evaluations, seconds and history
-    cover every round (each round's curve after the previous one's, every level's costs the best
-    so far), and ``rounds`` lists each round's {evaluations, cost, seconds}.
+    cover every round (each round's curve after the previous one's, so the convergence plot shows
+    the restart), and ``rounds`` lists each round's {evaluations, cost, seconds}.
     """
     t0 = time.perf_counter()
     one = replace(config, rounds=1)
@@ -670,9 +670,6 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         if best is None or r["cost"] < best.record["cost"]:
             best = res
         _, pose, trans = space.split(best.x)
-    lowest = {}
-    for h in history:  # best so far per level
-        h[1] = lowest[h[2]] = min(h[1], lowest.get(h[2], np.inf))
     rec = dict(best.record)
     rec.update(init_cost=first_init, evaluations=spent, seconds=float(time.perf_counter() - t0), history=history,
                rounds=rounds)

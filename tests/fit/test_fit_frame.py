@@ -57,7 +57,9 @@ def test_fit_improves_cost_from_perturbed_start_and_is_deterministic(setup):
                 "seconds", "format_version", "frame"]) <= set(rec)
     assert len(rec["joints"]) == 15 and "l_knee" in rec["joints"]
     costs = [h[1] for h in rec["history"] if h[2] == 2]
-    assert costs[-1] == pytest.approx(rec["cost"])
+    assert min(costs) == pytest.approx(rec["cost"])
+    steps = [h[0] for h in rec["history"]]
+    assert steps == sorted(steps) and steps[-1] <= rec["evaluations"]
     b = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(5), cfg, frame="f")
     np.testing.assert_array_equal(a.x, b.x)
     assert a.record["cost"] == b.record["cost"]
@@ -213,7 +215,8 @@ def test_fit_turns_a_front_back_confused_start_round(scape, scape_frame):
     fitted = space.split(res.x)[1]
     assert np.cos(fitted[k] - p[k]) > np.cos(0.4), (fitted[k], p[k])
     assert res.record["precision"] > 0.85 and res.record["recall"] > 0.85
-    curve = [h[1] for h in res.record["history"] if h[2] == 0]
+    first = res.record["rounds"][0]["evaluations"]
+    curve = [h[1] for h in res.record["history"] if h[2] == 0 and h[0] <= first]
     assert all(b <= a + 1e-15 for a, b in zip(curve, curve[1:]))  # best so far, across the twin probes too
 
 
