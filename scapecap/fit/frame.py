@@ -154,7 +154,8 @@ class FitConfig:
         synthesized takes x 3 seeds, pose first cut the arm span error (mean over the takes) from
         -78 to -61 mm and the height error from -39 to -25 mm.
     twin : also try the front/back twin of the tracked pose (:func:`twin_state`): the first
-        stage runs a third of its iterations from each, the better start goes on.
+        ``twin_stages`` stages run a third of their iterations from each start, the better start
+        goes on (2 stages measured worse than 1 on the ``poses`` take: 23.2 vs 21.1 mm surface).
     scans, scan_width, scan_points : sweeps of :func:`chain_scans` (0: off) before the stage
         named ``scan_before``: each elbow and knee bent to ``scan_points`` values over
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
@@ -192,6 +193,7 @@ class FitConfig:
     shape_grid_extent: float = 3.0
     pose_first: bool = True
     twin: bool = True
+    twin_stages: int = 1
     scans: int = 1
     scan_width: float = 0.6
     scan_points: int = 9
@@ -755,17 +757,17 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
 
     twin = twin_state(model, space, x0) if config.twin else None
     if twin is not None and stages:
-        # front/back: a short first stage from the tracked state and from its twin; the better goes on
+        # front/back: short first stages from the tracked state and from its twin; the better goes on
         # (at least one iteration each, so a tiny budget may get one iteration more)
-        probe = max(1, stages[0].iterations // 3)
-        first = replace(stages[0], iterations=probe)
+        m = max(1, min(int(config.twin_stages), len(stages)))
+        probe = [replace(st, iterations=max(1, st.iterations // 3)) for st in stages[:m]]
         mark = len(history)
-        probes = [search(s0, [first]) for s0 in (x0, np.clip(twin, lower, upper))]
+        probes = [search(s0, probe) for s0 in (x0, np.clip(twin, lower, upper))]
         x0 = min(probes, key=lambda r: r.cost).best
-        for h in history[mark:]:  # the convergence curve: best so far over both probes
-            h[1] = min(h[1], min(g[1] for g in history[mark:] if g[0] <= h[0]))
-        left = stages[0].iterations - 2 * probe
-        stages = ([replace(stages[0], iterations=left)] if left > 0 else []) + list(stages[1:])
+        for h in history[mark:]:  # the convergence curve: best so far over both probes, per level
+            h[1] = min(h[1], min(g[1] for g in history[mark:] if g[0] <= h[0] and g[2] == h[2]))
+        rest = [replace(st, iterations=st.iterations - 2 * pr.iterations) for st, pr in zip(stages[:m], probe)]
+        stages = [st for st in rest if st.iterations > 0] + list(stages[m:])
     names = [st.name for st in stages]
     if config.scans > 0 and config.scan_before in names and names.index(config.scan_before) > 0:
         k = names.index(config.scan_before)
