@@ -19,7 +19,7 @@ from scapecap.fit.frame import FitConfig
 @click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
               help="Likelihood evaluations per search round (the paper: about 1,500).")
 @click.option("--rounds", type=click.IntRange(min=1), default=FitConfig.rounds, show_default=True,
-              help="Search rounds per frame, each from the previous round's pose (1: the paper's single search).")
+              help="Search rounds per frame, each from the best pose so far (1: the paper's single search).")
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
               help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
