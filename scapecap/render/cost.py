@@ -56,6 +56,24 @@ def union_box(a, b):
     return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
 
 
+def distance_transform(src: np.ndarray, mask_size: int = cv2.DIST_MASK_PRECISE) -> np.ndarray:
+    """``cv2.distanceTransform(src, DIST_L2, mask_size)`` (src (H, W) uint8, 0 = feature) with
+    OpenCV's IPP path switched off for the call.
+
+    With IPP on, the eq. 5 costs of the same meshes differed by about 1e-10 between fresh
+    interpreters (2 of 3 runs on the example take), and the fit's search grew that into
+    different fits for the same seed; with IPP off for these calls they are the same in every
+    run (``tests/render/test_cost_determinism.py``), and about as fast on the cropped maps.
+    Returns (H, W) float32 pixels.
+    """
+    use = cv2.ipp.useIPP()
+    cv2.ipp.setUseIPP(False)
+    try:
+        return cv2.distanceTransform(src, cv2.DIST_L2, mask_size)
+    finally:
+        cv2.ipp.setUseIPP(use)
+
+
 def distance_map(mask: np.ndarray) -> np.ndarray:
     """Chamfer (exact Euclidean) distance map of a silhouette.
 
@@ -65,7 +83,7 @@ def distance_map(mask: np.ndarray) -> np.ndarray:
     m = np.asarray(mask, dtype=bool)
     if not m.any():
         return np.full(m.shape, np.inf, dtype=np.float32)
-    return cv2.distanceTransform((~m).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return distance_transform((~m).view(np.uint8))
 
 
 def cropped_distance_map(mask: np.ndarray, box) -> np.ndarray:

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from scapecap.body import skeleton as sk
-from scapecap.render.cost import DEFAULT_A, ObservedSilhouettes
+from scapecap.render.cost import DEFAULT_A, ObservedSilhouettes, distance_transform
 from scapecap.render.silhouette import SilhouetteRenderer
 from scapecap.track.model import STATE_DIM, CylinderBody
 
@@ -145,7 +145,7 @@ def edge_distance_map(frame: np.ndarray, camera, scaled_camera, observed_mask: n
     edges |= observed_mask & ~(cv2.erode(observed_mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
     if not edges.any():
         return np.full((h, w), EDGE_CLIP_PX, np.float32)
-    d = cv2.distanceTransform(np.where(edges, 0, 255).astype(np.uint8), cv2.DIST_L2, 3)
+    d = distance_transform(np.where(edges, 0, 255).astype(np.uint8), 3)
     return np.minimum(d, EDGE_CLIP_PX).astype(np.float32)
 
 

@@ -21,11 +21,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy import ndimage
 
 from scapecap.geometry.camera import Camera
+from scapecap.render.cost import distance_transform
 
 #: Default carving volume height above the floor, meters.
 VOLUME_TOP_M = 2.5
@@ -132,7 +132,7 @@ def _distance_maps(masks):
             out.append(None)
             continue
         bg = np.where(np.asarray(m, dtype=bool), 0, 255).astype(np.uint8)
-        out.append(cv2.distanceTransform(bg, cv2.DIST_L2, 3))
+        out.append(distance_transform(bg, 3))
     return out
 
 

@@ -83,3 +83,22 @@ def test_shared_shape(tmp_path):
     res = fit_run.fit_take(take, config=cfg, model_path="toy", shared=True)
     b0, b1 = res.records["000000"]["betas"], res.records["000001"]["betas"]
     assert b0 == b1 == res.summary["shared_beta"]
+
+
+def test_same_seed_same_result_in_separate_processes(tmp_path):
+    """Fresh interpreters (as two `scapecap fit` runs are) give the same bits for the same seed."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    take = make_toy_take(tmp_path / "t", n_frames=1, size_wh=(240, 180))
+    root = Path(__file__).resolve().parents[2]
+    code = "from scapecap.fit.cli import command; command()"
+    recs = []
+    for out in ("a", "b", "c"):
+        subprocess.run([sys.executable, "-c", code, str(take), "-o", str(tmp_path / out), "--seed", "3", *ARGS],
+                       check=True, cwd=root, capture_output=True)
+        recs.append(json.loads((tmp_path / out / "fit" / "000000.json").read_text()))
+    for r in recs[1:]:
+        assert r["pose"] == recs[0]["pose"] and r["betas"] == recs[0]["betas"]
+        assert r["cost"] == recs[0]["cost"] and r["history"] == recs[0]["history"]
