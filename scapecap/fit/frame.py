@@ -161,8 +161,8 @@ class FitConfig:
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
         that stage. ``scan_lengths`` adds the limb-length moves (:func:`length_candidates`:
         longer or shorter upper arms and thighs, the hands and feet kept in place).
-    rounds : searches per frame (:func:`fit_frame`), each from the previous one's pose and
-        translation with the shape afresh; ``evaluations`` is the budget of one round. On the 3
+    rounds : searches per frame (:func:`fit_frame`), each from the best pose and translation so
+        far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
         cut the surface distance from 9.5 / 13.1 / 26.6 to 8.3 / 10.2 / 22.5 mm; two rounds of
         750 were worse than one of 1,500 on the surface distance.
@@ -486,6 +486,8 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
         return []
     names = list(space.names)
     jnames = list(getattr(model, "joint_names", []))
+    b, p, t = space.split(x[None])
+    joints = np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[0]  # (J, 3), the ends' targets
     out = []
     for mid, ups, end in LIMB_CHAINS:
         if mid not in names or end not in jnames or not all(u in names for u in ups):
@@ -498,9 +500,7 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
             continue
         xs = np.repeat(x[None], len(vals), axis=0)
         xs[:, m] = vals
-        b, p, t = space.split(x[None])
-        target = np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[0, [e]]
-        out.append(keep_joints(model, space, xs, us, [e], target))
+        out.append(keep_joints(model, space, xs, us, [e], joints[[e]]))
     return out
 
 
@@ -656,12 +656,11 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     the restart), and ``rounds`` lists each round's {evaluations, cost, seconds}.
     """
     t0 = time.perf_counter()
-    one = replace(config, rounds=1)
     best, rounds, history, spent, first_init = None, [], [], 0, None
     pose, trans = init_pose, init_translation
     space = body_space(model)
     for k in range(max(1, int(config.rounds))):
-        res = fit_round(model, likelihoods, pose, trans, rng, one, beta=beta, frame=frame, stages=stages,
+        res = fit_round(model, likelihoods, pose, trans, rng, config, beta=beta, frame=frame, stages=stages,
                         progress=progress)
         r = res.record
         if k == 0:
@@ -681,7 +680,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
 def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np.random.Generator,
               config: FitConfig = FitConfig(), beta=None, frame: str = "", stages=None,
               progress: Callable[[int], None] | None = None) -> FrameFit:
-    """One search for shape and pose of a frame (the module docstring's schedule).
+    """One search for shape and pose of a frame (the module docstring's schedule;
+    ``config.rounds`` is not read here).
 
     Parameters
     ----------
