@@ -1,8 +1,9 @@
 """The silhouette likelihood of the paper (section 5, eq. 5), precision and recall (section 6.1).
 
 For one view with observed foreground F^I and hypothesis silhouette F^H, and their Chamfer
-distance maps C^I, C^H (Euclidean distance of a pixel to the nearest foreground pixel of that
-silhouette, 0 inside it):
+distance maps C^I, C^H (distance of a pixel to the nearest foreground pixel of that
+silhouette, 0 inside it; C^I exact Euclidean, C^H the 3x3 chamfer approximation,
+:data:`HYPOTHESIS_MASK`):
 
     cost_view = (1 / |p|) * sum_p ( a * F^H_p * C^I_p  +  (1 - a) * F^I_p * C^H_p )       (eq. 5)
 
@@ -19,10 +20,10 @@ the second ("observed foreground the model does not explain", recall-like) by ``
 paper weighs the first more because clothing widens image silhouettes. Default ``a = 0.75``.
 
 Speed: C^I is computed once per frame (:class:`ObservedSilhouettes`); C^H per hypothesis only
-on the union bounding box of F^H and F^I. With OpenCV's exact Euclidean transform
-(``DIST_MASK_PRECISE``) that crop gives the full-image values (to float32 rounding) wherever they are
-used: every foreground pixel of F^H lies inside the crop, and the sum only reads C^H at
-pixels of F^I, which lie inside it too.
+on the union bounding box of F^H and F^I. That crop gives the full-image values (exact
+Euclidean: to float32 rounding; chamfer: a shortest path of 8-neighbour steps between two pixels
+of the box stays in the box) wherever they are used: every foreground pixel of F^H lies inside
+the crop, and the sum only reads C^H at pixels of F^I, which lie inside it too.
 
 Lens distortion: observed masks are undistorted (``Camera.undistort_mask``, nearest neighbour)
 once per frame to match the renderer's ideal pinhole image (:mod:`scapecap.render.silhouette`).
@@ -35,6 +36,11 @@ import numpy as np
 
 #: Default weight of the F^H C^I term (model outside the observed silhouette).
 DEFAULT_A = 0.75
+#: Distance transform of the hypothesis silhouettes (C^H): OpenCV's 3x3 chamfer mask
+#: (weights 0.955 and 1.3693 for straight and diagonal steps; within a few % of the Euclidean
+#: distance). The paper's "Chamfer distance"; about twice as fast as the exact transform on the
+#: fit's crops. C^I (once per frame) stays exact.
+HYPOTHESIS_MASK = cv2.DIST_MASK_3
 
 
 # ---------------------------------------------------------------------- pure helpers
@@ -74,8 +80,9 @@ def distance_transform(src: np.ndarray, mask_size: int = cv2.DIST_MASK_PRECISE) 
         cv2.ipp.setUseIPP(use)
 
 
-def distance_map(mask: np.ndarray) -> np.ndarray:
-    """Chamfer (exact Euclidean) distance map of a silhouette.
+def distance_map(mask: np.ndarray, mask_size: int = cv2.DIST_MASK_PRECISE) -> np.ndarray:
+    """Distance map of a silhouette: exact Euclidean (default) or the 3x3 chamfer approximation
+    (``mask_size=cv2.DIST_MASK_3``, see :data:`HYPOTHESIS_MASK`).
 
     mask : (H, W) bool -> (H, W) float32, pixels: distance of each pixel centre to the nearest
     True pixel centre, 0 on the silhouette. An empty mask gives ``inf`` everywhere.
@@ -83,16 +90,16 @@ def distance_map(mask: np.ndarray) -> np.ndarray:
     m = np.asarray(mask, dtype=bool)
     if not m.any():
         return np.full(m.shape, np.inf, dtype=np.float32)
-    return distance_transform((~m).view(np.uint8))
+    return distance_transform((~m).view(np.uint8), mask_size)
 
 
-def cropped_distance_map(mask: np.ndarray, box) -> np.ndarray:
-    """``distance_map(mask)[y0:y1, x0:x1]`` computed on the crop only.
+def cropped_distance_map(mask: np.ndarray, box, mask_size: int = cv2.DIST_MASK_PRECISE) -> np.ndarray:
+    """``distance_map(mask, mask_size)[y0:y1, x0:x1]`` computed on the crop only.
 
     Exact when ``box`` contains every True pixel of ``mask`` (see module docstring).
     """
     y0, y1, x0, x1 = box
-    return distance_map(mask[y0:y1, x0:x1])
+    return distance_map(mask[y0:y1, x0:x1], mask_size)
 
 
 def downscale_mask(mask: np.ndarray, size_wh) -> np.ndarray:
@@ -150,7 +157,7 @@ def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, ob
         return term_h, 0.0
     ub = union_box(mbox, obs_box)
     y0, y1, x0, x1 = ub
-    ch = cropped_distance_map(model, ub)
+    ch = cropped_distance_map(model, ub, HYPOTHESIS_MASK)
     term_i = _exact_sum(ch[obs_mask[y0:y1, x0:x1]], _FIXED_CH) / (diag * n)
     return term_h, term_i
 

@@ -4,6 +4,7 @@ import pytest
 from scapecap.geometry.camera import intrinsics, look_at
 from scapecap.render import context
 from scapecap.render.cost import (
+    HYPOTHESIS_MASK,
     Likelihood,
     ObservedSilhouettes,
     bbox,
@@ -85,7 +86,12 @@ def test_cropped_distance_map_equals_full():
         # equal up to float32 rounding of the square roots
         np.testing.assert_allclose(cropped_distance_map(m, box), distance_map(m)[box[0]:box[1], box[2]:box[3]],
                                    rtol=1e-6, atol=0)
-        full = distance_map(m)
+        # the chamfer map of the hypotheses: the same on the crop, within 5 % of the exact one
+        full = distance_map(m, HYPOTHESIS_MASK)
+        np.testing.assert_array_equal(cropped_distance_map(m, box, HYPOTHESIS_MASK), full[box[0]:box[1], box[2]:box[3]])
+        exact = distance_map(m)
+        far = exact > 0
+        assert np.all(np.abs(full[far] / exact[far] - 1) < 0.05) and np.all(full[~far] == 0)
         d_obs = np.minimum(distance_map(other) / np.hypot(90, 70), 1).astype(np.float32)
         th, ti = view_terms(m, d_obs, other, bbox(other), np.hypot(90, 70))
         assert ti == pytest.approx(full[other].sum() / np.hypot(90, 70) / m.size, rel=1e-6)
