@@ -165,7 +165,10 @@ class FitConfig:
         far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
         cut the surface distance from 9.5 / 13.1 / 26.6 to 8.3 / 10.2 / 22.5 mm; two rounds of
-        750 were worse than one of 1,500 on the surface distance.
+        750 were worse than one of 1,500 on the surface distance. A third round (the default,
+        3 x 1,500) cut it again, from 7.7 / 10.0 / 22.3 to 6.7 / 8.8 / 19.0 mm, and raised
+        precision / recall from 92.0 / 92.7 to 93.1 / 93.7 %; at the same 4,500 evaluations, 4
+        rounds of 1,125 and 6 of 750 measured 10.7 and 11.6 mm mean surface distance against 11.2.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -199,7 +202,7 @@ class FitConfig:
     scan_points: int = 9
     scan_before: str = "all"
     scan_lengths: bool = True
-    rounds: int = 2
+    rounds: int = 3
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:

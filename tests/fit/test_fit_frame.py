@@ -48,8 +48,8 @@ def test_fit_improves_cost_from_perturbed_start_and_is_deterministic(setup):
     rec = a.record
     assert rec["cost"] < 0.5 * rec["init_cost"]
     assert rec["precision"] > 0.9 and rec["recall"] > 0.9
-    assert rec["evaluations"] <= 300 * cfg.rounds + 10 and cfg.rounds == 2
-    assert len(rec["rounds"]) == 2 and rec["cost"] == min(r["cost"] for r in rec["rounds"])
+    assert rec["evaluations"] <= 300 * cfg.rounds + 15 and cfg.rounds == 3
+    assert len(rec["rounds"]) == 3 and rec["cost"] == min(r["cost"] for r in rec["rounds"])
     assert sum(r["evaluations"] for r in rec["rounds"]) == rec["evaluations"]
     one = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(5), replace(cfg, rounds=1))
     assert one.record["evaluations"] <= 305 and one.record["cost"] >= rec["cost"]
