@@ -15,9 +15,15 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
    :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped);
-4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs,
-   or the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from
-   the hull and keep whichever of the two estimates costs less.
+4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs
+   (from the second frame on: the first frame's cost is the first reference) and above
+   ``lost_floor`` (about a fifth of a pixel of misfit: near-perfect fits are never lost), or
+   the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from the
+   hull and keep whichever of the two estimates costs less. On a take of distinct poses
+   (``synth --motion poses``) the tracked frames cost 1.7-2.3 times the first and were not
+   caught by the older test (3 times the median, from the third frame); re-initialized, their
+   costs halved and the fit's surface distance fell from 19.0 to 14.4 mm (2 seeds). Walking
+   takes change by less than 1.15 times from frame to frame.
 
 State: pose (35 angles, :mod:`scapecap.body.skeleton`) + T (3); the root's heading
 (``root_twist``) is searched without bounds and wrapped to [-pi, pi) in the result. A few angles
@@ -111,7 +117,7 @@ class TrackSettings:
     decay : factor on the sigmas from layer to layer. survival : target ESS / N per layer.
     scale : working image scale (None: cameras scaled to ``WORK_WIDTH_PX`` wide).
     headings : orientations tried by the heading search.
-    jump_factor, hull_distance_m, history : lost-track test (module docstring).
+    jump_factor, lost_floor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
     edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
     """
@@ -129,7 +135,8 @@ class TrackSettings:
     survival: float = 0.5
     scale: float | None = None
     headings: int = 12
-    jump_factor: float = 3.0
+    jump_factor: float = 1.5
+    lost_floor: float = 0.2
     hull_distance_m: float = 0.3
     history: int = 10
     scale_to_subject: bool = True
@@ -448,7 +455,8 @@ class Tracker:
 
     def _lost(self, state, cost, hull) -> bool:
         s = self.settings
-        if len(self.recent_costs) >= 2 and cost > s.jump_factor * float(np.median(self.recent_costs)):
+        if (self.recent_costs and cost > s.lost_floor
+                and cost > s.jump_factor * float(np.median(self.recent_costs))):
             return True
         if hull is not None and not hull.empty:
             pelvis = self.body.forward(state)[1][0]

@@ -40,3 +40,28 @@ def test_lost_track_is_reinitialized_from_the_hull():
     assert np.linalg.norm(body.joints(turned)[pelvis] - body.joints(res[2].state)[pelvis]) < 0.08
     assert _joint_error(body, turned, res[2].state) < 0.25
     assert abs(wrap_angle(res[2].state[sk.pose_index("root_twist")] - turned[sk.pose_index("root_twist")])) < 0.4
+
+
+def test_a_jump_on_the_second_frame_is_caught():
+    """The first frame's cost is the reference: the frame right after it can be lost too (a take of
+    distinct poses changes every frame)."""
+    body = CylinderBody.default()
+    cams = ring_cameras(4, (160, 120))
+    truth = walking_states(body, 1)
+    masks = render_masks(body, cams, truth)
+    turned = truth[0].copy()
+    turned[sk.pose_index("root_twist")] += np.pi / 2
+    turned[sk.pose_index("l_shoulder_abd")] = 1.2
+    turned[-3:-1] += [0.3, 0.0]
+    m2 = render_masks(body, cams, turned[None])[0]
+    settings = TrackSettings(particles=60, layers=5, init_particles=200, init_layers=10, init_restarts=1,
+                             scale_to_subject=False)
+    tr = Tracker(cams, settings, body=body, undistort=False)
+    try:
+        seq = [("000000", list(masks[0]), None), ("000001", list(m2), None)]
+        res = list(track_frames(tr, seq, seed=0, init_state=truth[0]))
+    finally:
+        tr.release()
+    assert res[1].lost and res[1].reinitialized  # the older test (from the third frame on) missed it
+    tracked = float(res[1].warnings[0].split("(cost ")[1].split(")")[0])
+    assert res[1].cost <= tracked  # the better of the tracked and the re-initialized estimates
