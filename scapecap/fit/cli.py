@@ -23,6 +23,8 @@ from scapecap.fit.frame import FitConfig
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
               help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
+@click.option("--max-width", type=click.IntRange(min=0), default=FitConfig.max_width, show_default=True,
+              help="Widest image of the search, pixels: wider cameras are searched scaled down (0: full resolution).")
 @click.option("--shared-shape", is_flag=True, help="One shape for all frames, then per-frame pose refinement.")
 @click.option("--no-refine", is_flag=True, help="Skip the deterministic refinement after the search.")
 @click.option("--force", is_flag=True, help="Refit frames already fitted.")
@@ -30,8 +32,8 @@ from scapecap.fit.frame import FitConfig
               help="SCAPE model file (default: the embedded model).")
 @click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
               help="Initial poses (default: TAKE/track/cylinders.json).")
-def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, a, shared_shape, no_refine,
-            force, model_path, track_path):
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, a, max_width, shared_shape,
+            no_refine, force, model_path, track_path):
     """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
 
     Writes out/fit/<frame>.json and .ply, out/overlays/<frame>.jpg, out/convergence.png and
@@ -41,7 +43,8 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
 
     from scapecap.fit.run import fit_take, summary_table
 
-    config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, refine=not no_refine, a=a)
+    config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, refine=not no_refine, a=a,
+                       max_width=max_width)
     bar = tqdm(desc="fit", unit="frame", leave=True, delay=1.0)  # no bar for an input error at once
 
     def on_frame(frame, rec, err):

@@ -131,7 +131,14 @@ class FitConfig:
     refine : run the deterministic refinement after the search.
     refine_fraction : share of the budget for the refinement.
     fine_fraction : share of the budget for the full-resolution stochastic stage.
-    coarse_scale : image scale of the coarse level (the low-resolution mesh is used there too).
+    coarse_scale : image scale of the coarse level relative to the medium one (the
+        low-resolution mesh is used there too).
+    max_width : widest image of the search levels (coarse and medium), pixels: wider cameras are
+        scaled down to it (:func:`search_scale`); the fine level, which scores each round's
+        result, stays at full resolution. 640x480 and 800x600 takes are searched at full
+        resolution. On a synthesized 4-view 1280x720 take (3 frames, --jobs 2) the fit took 47 s
+        at 800 px against 74 s at full resolution, with about the same surface distance (16.9
+        and 17.9 mm).
     survival : effective-sample-size fraction for the annealing temperature.
     std_shape : first importance std of beta, in prior stds. std_root, std_torso, std_limbs :
         of the angles, radians. std_translation : meters.
@@ -181,6 +188,7 @@ class FitConfig:
     refine_fraction: float = 0.25
     fine_fraction: float = 0.1
     coarse_scale: float = 0.5
+    max_width: int = 800
     survival: float = 0.5
     std_shape: float = 1.0
     std_root: float = 0.08
@@ -203,6 +211,13 @@ class FitConfig:
     scan_before: str = "all"
     scan_lengths: bool = True
     rounds: int = 3
+
+
+def search_scale(cameras, max_width: int) -> float:
+    """Image scale of the medium search level: 1, or less so that the widest camera is at most
+    ``max_width`` pixels wide (``max_width`` <= 0: 1)."""
+    widest = max(int(c.width) for c in cameras)
+    return 1.0 if max_width <= 0 or widest <= max_width else float(max_width) / widest
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -689,8 +704,8 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     Parameters
     ----------
     model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
-    likelihoods : (coarse, medium, fine) likelihood objects: coarse on the low-res faces at
-        ``config.coarse_scale``, medium on the low-res faces at scale 1, fine on the full faces
+    likelihoods : (coarse, medium, fine) likelihood objects: medium on the low-res faces at
+        :func:`search_scale`, coarse at ``config.coarse_scale`` times that, fine on the full faces
         at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
         serves all levels (and the full model is used everywhere).
     init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.

@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from scapecap.errors import InputError
-from scapecap.fit.frame import FORMAT_VERSION, FitConfig, body_space, fit_frame
+from scapecap.fit.frame import FORMAT_VERSION, FitConfig, body_space, fit_frame, search_scale
 from scapecap.io.exporters import ply_bytes
 from scapecap.io.files import atomic_write_bytes, read_json, write_image, write_json
 
@@ -81,10 +81,12 @@ class FrameFitter:
         if self._liks is None:
             low = self.model.lowres
             kw = {} if config.a is None else {"a": config.a}
-            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale, **kw)
+            s = search_scale(cams, config.max_width)
+            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale * s,
+                                **kw)
             fine = Likelihood(cams, masks, self.model.faces, 1.0, **kw)
-            if low is not None:
-                medium = Likelihood(cams, masks, low.faces, 1.0, **kw)
+            if low is not None or s < 1.0:
+                medium = Likelihood(cams, masks, (low if low is not None else self.model).faces, s, **kw)
                 self._liks = (coarse, medium, fine)
             else:
                 self._liks = (coarse, fine)
