@@ -129,7 +129,8 @@ def _exact_sum(values: np.ndarray, scale: float) -> float:
     return int(fixed.sum()) / scale
 
 
-def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, obs_box, diag: float):
+def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, obs_box, diag: float,
+               mask_size: int = HYPOTHESIS_MASK):
     """The two sums of eq. 5 for one view, normalized (distances / diagonal, sums / pixels).
 
     Parameters
@@ -139,6 +140,7 @@ def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, ob
     obs_mask : (H, W) bool, F^I.
     obs_box : F^I's ``bbox`` or None.
     diag : float, image diagonal, pixels.
+    mask_size : OpenCV distance-transform mask of C^H (:data:`HYPOTHESIS_MASK`).
 
     Returns
     -------
@@ -157,7 +159,7 @@ def view_terms(model: np.ndarray, obs_dist: np.ndarray, obs_mask: np.ndarray, ob
         return term_h, 0.0
     ub = union_box(mbox, obs_box)
     y0, y1, x0, x1 = ub
-    ch = cropped_distance_map(model, ub, HYPOTHESIS_MASK)
+    ch = cropped_distance_map(model, ub, mask_size)
     term_i = _exact_sum(ch[obs_mask[y0:y1, x0:x1]], _FIXED_CH) / (diag * n)
     return term_h, term_i
 
@@ -189,6 +191,9 @@ class ObservedSilhouettes:
     undistort : bool
         Undistort the masks with the cameras' lens model (default). Pass False for masks that
         are already ideal-pinhole images (e.g. rendered by :class:`SilhouetteRenderer`).
+    hypothesis_mask : distance-transform mask of C^H (default :data:`HYPOTHESIS_MASK`, the
+        chamfer; the cylinder tracker passes ``cv2.DIST_MASK_PRECISE``, see
+        :mod:`scapecap.track.cost`).
 
     Attributes
     ----------
@@ -200,8 +205,10 @@ class ObservedSilhouettes:
     diagonals : per camera image diagonal, pixels.
     """
 
-    def __init__(self, masks, cameras, scale: float = 1.0, undistort: bool = True):
+    def __init__(self, masks, cameras, scale: float = 1.0, undistort: bool = True,
+                 hypothesis_mask: int = HYPOTHESIS_MASK):
         cams = list(cameras)
+        self.hypothesis_mask = int(hypothesis_mask)
         masks = list(masks)
         if len(masks) != len(cams):
             raise ValueError(f"need one mask (or None) per camera: {len(cams)} cameras, {len(masks)} masks")
@@ -236,7 +243,8 @@ class ObservedSilhouettes:
         """Per active view (term_h, term_i) for rendered masks given in ``self.views`` order."""
         out = []
         for k, i in enumerate(self.views):
-            out.append(view_terms(model_masks[k], self.distance[i], self.masks[i], self.boxes[i], self.diagonals[i]))
+            out.append(view_terms(model_masks[k], self.distance[i], self.masks[i], self.boxes[i], self.diagonals[i],
+                                  self.hypothesis_mask))
         return out
 
     def cost(self, model_masks, a: float = DEFAULT_A) -> float:

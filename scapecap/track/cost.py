@@ -5,7 +5,8 @@ For a batch of states (pose, T) of the :class:`~scapecap.track.model.CylinderBod
     cost = sil / ref  +  edge_weight * edge  +  penetration_weight * pen  +  prior_weight * prior
 
 - ``sil``: eq. 5 of the paper averaged over the views with a mask, computed by
-  :class:`scapecap.render.cost.ObservedSilhouettes` on silhouettes rendered by
+  :class:`scapecap.render.cost.ObservedSilhouettes` (with the exact distance transform,
+  :data:`HYPOTHESIS_MASK`) on silhouettes rendered by
   :class:`scapecap.render.silhouette.SilhouetteRenderer` (the same code as the SCAPE fit).
   ``ref`` is the cost of displacing the whole observed silhouette by one pixel (the mean over
   views of ``|F^I| / |p| / diagonal``), so ``sil / ref`` is about "pixels of misfit" and the
@@ -41,6 +42,12 @@ EDGE_BAND_PX = 4
 EDGE_WEIGHT = 0.2
 PENETRATION_WEIGHT = 3.0
 PRIOR_WEIGHT = 0.5
+#: Distance transform of the cylinder silhouettes in eq. 5: exact (the fit uses the faster chamfer,
+#: :data:`scapecap.render.cost.HYPOTHESIS_MASK`): the distance transforms are cheap at the
+#: tracker's 160-pixel working width, and on 3 synthesized walks the tracker's mean angle error
+#: was 0.082 / 0.133 / 0.155 rad with the chamfer against 0.077 / 0.089 / 0.101 with exact (on the
+#: second, the heading came out 0.37 rad off against 0.03).
+HYPOTHESIS_MASK = cv2.DIST_MASK_PRECISE
 #: Decimals the total cost is rounded to (reproducibility, see TrackCost.costs).
 COST_DECIMALS = 7
 
@@ -202,7 +209,8 @@ class TrackCost:
 
     def set_frame(self, masks, frames=None) -> None:
         """Masks (C entries, (H, W) bool or None) and optional BGR frames (C entries or None) of a frame."""
-        self.observed = ObservedSilhouettes(masks, self.cameras, self.scale, self.undistort)
+        self.observed = ObservedSilhouettes(masks, self.cameras, self.scale, self.undistort,
+                                            hypothesis_mask=HYPOTHESIS_MASK)
         obs = self.observed
         fracs = [obs.counts[i] / (obs.cameras[i].width * obs.cameras[i].height) / obs.diagonals[i] for i in obs.views]
         self.ref = max(float(np.mean(fracs)), 1e-12)

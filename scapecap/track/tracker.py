@@ -21,8 +21,9 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from the
    hull and keep whichever of the two estimates costs less. On a take of distinct poses
    (``synth --motion poses``) the tracked frames cost 1.7-2.3 times the first and were not
-   caught by the older test (3 times the median, from the third frame); re-initialized, their
-   costs halved and the fit's surface distance fell from 19.0 to 14.4 mm (2 seeds). Walking
+   caught by the older test (3 times the median, from the third frame); re-initialized, two of
+   them cost half as much (0.97 -> 0.48, 0.89 -> 0.55), though the fit from them was no better
+   (surface distance 18.7 against 19.0 mm, 2 seeds: their headings stayed turned round). Walking
    takes change by less than 1.15 times from frame to frame.
 
 State: pose (35 angles, :mod:`scapecap.body.skeleton`) + T (3); the root's heading

@@ -106,3 +106,27 @@ def test_limb_hypotheses():
     from scapecap.track.cost import neutral_pose
 
     np.testing.assert_array_equal(h[0][LIMBS["l_arm"]], neutral_pose()[LIMBS["l_arm"]])
+
+
+def test_tracker_cost_uses_the_exact_distance_transform(setup):
+    """The fit's likelihood uses the chamfer transform for C^H; the tracker's cost keeps the exact one."""
+    import cv2
+
+    from scapecap.render.cost import HYPOTHESIS_MASK, ObservedSilhouettes
+    from scapecap.track.cost import TrackCost
+
+    body, cams, states, all_masks = setup
+    truth, masks = states[:1], list(all_masks[0])
+    cost = TrackCost(body, cams, scale=1.0, undistort=False)
+    try:
+        cost.set_frame(masks)
+        assert cost.observed.hypothesis_mask == cv2.DIST_MASK_PRECISE != HYPOTHESIS_MASK
+        shifted = truth.copy()
+        shifted[0, -3] += 0.05
+        model = cost.render(shifted)[0]
+        exact = ObservedSilhouettes(masks, cams, undistort=False, hypothesis_mask=cv2.DIST_MASK_PRECISE)
+        chamfer = ObservedSilhouettes(masks, cams, undistort=False)
+        assert cost.observed.cost(model, 0.5) == exact.cost(model, 0.5) != chamfer.cost(model, 0.5)
+        assert chamfer.cost(model, 0.5) == pytest.approx(exact.cost(model, 0.5), rel=0.05)
+    finally:
+        cost.release()
