@@ -10,21 +10,26 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    thin-axis pair) in the neutral pose (arms hanging), then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and the three at right angles to it, then of all angles
    from the best two of those, then a search from the winner's front/back twin
-   (:func:`mirror_state`); the lowest cost wins;
+   (:func:`mirror_state`) and from the winner turned by each of ``heading_probes``; the lowest
+   cost wins. (On 3 synthesized walks -- 1280x720, the bench's, the example's -- the probes
+   lowered the first frame's cost from 0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut
+   the first one's heading error from 0.33 rad to 0.13, for 4-8 s more per initialization; the
+   fit from those tracks: 7.6 / 8.0 / 6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds);
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
    :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped);
 4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs
    (from the second frame on: the first frame's cost is the first reference) and above
-   ``lost_floor`` (about a fifth of a pixel of misfit: near-perfect fits are never lost), or
-   the pelvis strays more than ``hull_distance_m`` from the hull centroid, re-initialize from the
-   hull and keep whichever of the two estimates costs less. On a take of distinct poses
-   (``synth --motion poses``) the tracked frames cost 1.7-2.3 times the first and were not
-   caught by the older test (3 times the median, from the third frame); re-initialized, two of
-   them cost half as much (0.97 -> 0.48, 0.89 -> 0.55), though the fit from them was no better
-   (surface distance 18.7 against 19.0 mm, 2 seeds: their headings stayed turned round). Walking
-   takes change by less than 1.15 times from frame to frame.
+   ``lost_floor`` (about a third of a pixel of misfit, what a well-tracked walk costs: fits that
+   good are never lost), or the pelvis strays more than ``hull_distance_m`` from the hull
+   centroid, re-initialize from the hull and keep whichever of the two estimates costs less.
+   On a take of distinct poses (``synth --motion poses``) the tracked frames cost 1.7-2.3 times
+   the first and were not caught by the older test (3 times the median, from the third frame).
+   With this test and the heading probes, its 4 frames cost 0.36 / 0.33 / 0.44 / 0.39 (3
+   re-initialized) against 0.42 / 0.97 / 0.89 / 0.71, the heading was right in 3 of them (0
+   before), and the fit's surface distance fell from 19.0 to 10.7 mm (2 seeds). Walking takes
+   change by less than 1.15 times from frame to frame.
 
 State: pose (35 angles, :mod:`scapecap.body.skeleton`) + T (3); the root's heading
 (``root_twist``) is searched without bounds and wrapped to [-pi, pi) in the result. A few angles
@@ -118,6 +123,7 @@ class TrackSettings:
     decay : factor on the sigmas from layer to layer. survival : target ESS / N per layer.
     scale : working image scale (None: cameras scaled to ``WORK_WIDTH_PX`` wide).
     headings : orientations tried by the heading search.
+    heading_probes : heading offsets (radians) searched from the initialization's winner.
     jump_factor, lost_floor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
     edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
@@ -136,8 +142,9 @@ class TrackSettings:
     survival: float = 0.5
     scale: float | None = None
     headings: int = 12
+    heading_probes: tuple = (-0.3, 0.3)
     jump_factor: float = 1.5
-    lost_floor: float = 0.2
+    lost_floor: float = 0.3
     hull_distance_m: float = 0.3
     history: int = 10
     scale_to_subject: bool = True
@@ -370,12 +377,20 @@ class Tracker:
             evals += ev
             if best is None or cst < best[1]:
                 best = (st2, cst)
-        # the front/back twin of the winner, limbs already placed
-        st2, cst, ev = self._run(mirror_state(best[0]), self.sigmas(s.noise, s.translation_sigma_m), s.init_particles,
-                                 s.layers, rng)
+        # the front/back twin of the winner, limbs already placed; then the winner turned a little
+        # either way (heading probes: the silhouettes of a walk pin the heading only weakly)
+        local = self.sigmas(s.noise, s.translation_sigma_m)
+        st2, cst, ev = self._run(mirror_state(best[0]), local, s.init_particles, s.layers, rng)
         evals += ev
         if cst < best[1]:
             best = (st2, cst)
+        for d in s.heading_probes:
+            start = best[0].copy()
+            start[ROOT_TWIST] += d
+            st2, cst, ev = self._run(start, local, s.init_particles, s.layers, rng)
+            evals += ev
+            if cst < best[1]:
+                best = (st2, cst)
         return best[0], best[1], evals
 
     # ------------------------------------------------------------------ per frame

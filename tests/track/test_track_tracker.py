@@ -130,3 +130,25 @@ def test_tracker_cost_uses_the_exact_distance_transform(setup):
         assert chamfer.cost(model, 0.5) == pytest.approx(exact.cost(model, 0.5), rel=0.05)
     finally:
         cost.release()
+
+
+def test_heading_probes_only_lower_the_initialization_cost(setup):
+    """The probes run after the rest of the initialization (same random draws before them), so the
+    initialization with probes costs at most what it costs without, and spends their searches."""
+    from dataclasses import replace
+
+    from scapecap.track.visual_hull import carve
+
+    body, cams, truth, masks = setup
+    out = {}
+    for probes in ((), (-0.3, 0.3)):
+        tr = Tracker(cams, replace(FAST, heading_probes=probes), body=body, undistort=False)
+        try:
+            tr.cost.set_frame(list(masks[0]))
+            hull = carve(cams, list(masks[0]), fine=0.03)
+            out[probes] = tr.initialize(hull, np.random.default_rng(3))
+        finally:
+            tr.release()
+    (s0, c0, e0), (s1, c1, e1) = out[()], out[(-0.3, 0.3)]
+    assert c1 <= c0
+    assert e1 - e0 >= 2 * FAST.init_particles * FAST.layers  # a full search per probe
