@@ -43,6 +43,7 @@ The likelihood objects need ``costs(VB (N, V, 3)) -> (N,)`` and ``precision_reca
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
@@ -559,21 +560,21 @@ def limb_length_directions(model) -> dict:
     return out
 
 
+#: :func:`limb_length_directions` per model (computed on first use).
+_LENGTH_DIRECTIONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def length_candidates(model, space: BodySpace, x: np.ndarray, steps=(-1.0, -0.5, 0.5, 1.0)) -> list:
     """Longer or shorter upper arms (thighs), by ``steps`` prior stds along
     :func:`limb_length_directions`, with both shoulders and elbows (hips and knees) turned so
     the wrists (ankles) stay where they are (:func:`keep_joints`): the hand stays, the elbow
     bends more or less. Returns a list of (len(steps), D) arrays (arms, legs)."""
-    dirs = getattr(model, "_fit_length_directions", None)
-    if dirs is None:
-        dirs = limb_length_directions(model)
-        try:
-            model._fit_length_directions = dirs
-        except AttributeError:  # pragma: no cover
-            pass
+    if model not in _LENGTH_DIRECTIONS:  # 16 rest-joint solves: once per model
+        _LENGTH_DIRECTIONS[model] = limb_length_directions(model)
+    dirs = _LENGTH_DIRECTIONS[model]
     names = list(space.names)
     jnames = list(getattr(model, "joint_names", []))
-    out = []
+    out, joints_now = [], None
     for key, joints, ends in (("arms", ("shoulder_flex", "shoulder_abd", "shoulder_twist", "elbow_flex"), "wrist"),
                               ("legs", ("hip_flex", "hip_abd", "hip_twist", "knee_flex"), "ankle")):
         dofs = [f"{s}_{j}" for s in "lr" for j in joints]
@@ -581,8 +582,10 @@ def length_candidates(model, space: BodySpace, x: np.ndarray, steps=(-1.0, -0.5,
         if key not in dirs or not all(d in names for d in dofs) or not all(e in jnames for e in end):
             continue
         e = [jnames.index(n) for n in end]
-        b, p, t = space.split(x[None])
-        target = np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[0, e]
+        if joints_now is None:
+            b, p, t = space.split(x[None])
+            joints_now = np.asarray(model.joints_batch(b, p, t), dtype=np.float64)[0]  # (J, 3)
+        target = joints_now[e]
         xs = np.repeat(x[None], len(steps), axis=0)
         xs[:, :space.n_betas] += np.outer(steps, dirs[key] * space.beta_std)
         xs[:, :space.n_betas] = np.clip(xs[:, :space.n_betas], space.lower[:space.n_betas],
