@@ -9,6 +9,7 @@ perturbed by 0.1 rad / 3 cm, marked in the row names), then ``fit`` at the defau
 Rows, per-frame shapes and then ``--shared-shape``: height and arm span error (mean over
 frames) and std over frames, silhouette precision and recall, mean surface distance, joint
 error, seconds per frame (wall time of the fit divided by the frames, ``--jobs 2`` on 2 cores).
+Then the body model's floor (:func:`floor_rows`): what a perfect search would find.
 """
 
 from __future__ import annotations
@@ -105,6 +106,45 @@ def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) 
     return rows
 
 
+def floor_rows(take: Path, out: Path) -> list[dict]:
+    """Rows of :func:`scapecap.fit.evaluate.model_floor` on the bench take: the true T-pose
+    projected on the shape space (from the fits' mean beta), SCAPE at that shape and the true poses
+    against the true meshes, and the height and arm span errors where the full-resolution
+    likelihood is lowest along the height and arm-length directions at the true poses."""
+    from scapecap.fit.evaluate import model_floor, project_tpose, read_ply, surface_distance
+    from scapecap.fit.frame import FitConfig, batch_cost, body_space
+    from scapecap.fit.run import FrameFitter
+    from scapecap.io.files import read_json
+
+    subject = read_json(take / "truth" / "subject.json")
+    fitter = FrameFitter(take, 4, None, None)
+    model, config = fitter.model, FitConfig()
+    space = body_space(model)
+    start = np.mean([read_json(p)["betas"] for p in sorted((out / "fit").glob("*.json"))], axis=0)
+    beta = project_tpose(model, read_ply(take / "truth" / "tpose.ply")[0], start)
+    frames = subject["frames"]
+
+    def cost_for(frame):
+        return batch_cost(model, fitter.likelihoods(fitter.take.read_masks(frame), config)[-1], space)
+
+    floor = model_floor(model, beta, frames, cost_for)
+    dist = []
+    for f in frames:
+        vt, ft = read_ply(take / "truth" / "meshes" / f"{f['frame']}.ply")
+        v = np.asarray(model.mesh(beta, np.asarray(f["pose"]), np.asarray(f["translation"])), dtype=np.float64)
+        dist.append(surface_distance(v, model.faces, vt, ft, 8000)["mean"])
+    rows = [{"name": "floor: true T-pose projected on the shape space, height / arm span error (mm)",
+             "value": f"{1000 * (floor['beta_height_m'] - subject['height_m']):+.1f} / "
+                      f"{1000 * (floor['beta_arm_span_m'] - subject['arm_span_m']):+.1f}", "unit": "mm", "target": ""},
+            {"name": "floor: SCAPE at that shape and the true poses, mean surface distance to the true meshes",
+             "value": round(1000 * float(np.mean(dist)), 1), "unit": "mm", "target": ""}]
+    for key, label, truth in (("height_m", "height", subject["height_m"]), ("arm_span_m", "arm span", subject["arm_span_m"])):
+        err = 1000 * (floor[key] - truth)
+        rows.append({"name": f"floor: {label} where the likelihood is lowest at the true poses, error (std over frames "
+                             f"{err.std():.1f})", "value": round(float(err.mean()), 1), "unit": "mm", "target": ""})
+    return rows
+
+
 def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: Path = BENCH_DIR,
           shared: bool = True) -> list[dict]:
     """Run the fit benchmark; rows (name, value, unit, target). ``shared`` adds a
@@ -117,6 +157,7 @@ def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: 
     ev = FitConfig.evaluations if evaluations is None else int(evaluations)
     tag = "" if track == "cylinders" else f" (init {track})"
     rows = _fit_rows(take, root / "out", ev, jobs, tag, [])
+    rows += floor_rows(take, root / "out")
     if shared:
         rows += _fit_rows(take, root / "out-shared", ev, jobs, f"{tag} --shared-shape", ["--shared-shape"])
     return rows

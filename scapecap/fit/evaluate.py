@@ -7,7 +7,11 @@ Only this module (and the bench/demo that call it) reads ``truth/``; the fit nev
   ``scipy.spatial.cKDTree``), both ways; reported as the mean of the two directed means (and
   each direction, and the 95th percentile);
 - joint error: mean Euclidean distance over the DESIGN.md named joints present in both;
-- measurement errors: estimated minus true height and arm span (mean over frames, its std).
+- measurement errors: estimated minus true height and arm span (mean over frames, its std);
+- the body model's floor (:func:`model_floor`): the true T-pose projected on the shape space,
+  posed at the true poses, and the height and arm span where the likelihood is lowest along the
+  height and arm-length directions there. What a perfect search would find; its distance from
+  the truth is the model's own error, not the search's.
 """
 
 from __future__ import annotations
@@ -170,3 +174,67 @@ def evaluation_table(ev: dict) -> str:
                 e = ev[name]
                 lines.append(f"{label:16s}{e['actual_mm']:9.0f}{e['mean_mm']:8.0f}{e['std_mm']:8.1f}")
     return "\n".join(lines)
+
+
+def project_tpose(model, tpose_vertices, start_beta=None, max_nfev: int = 60) -> np.ndarray:
+    """(B,) shape coefficients whose T-pose mesh (:func:`scapecap.measure.tpose.tpose_mesh`) is
+    closest to ``tpose_vertices`` (V, 3) meters, in the model's topology: nonlinear least squares
+    over the vertices, both meshes centred, in prior-std units from ``start_beta`` (default the
+    mean shape; a fit's beta is a safer start: from the mean the solver can stall)."""
+    from scipy.optimize import least_squares
+
+    from scapecap.measure.tpose import tpose_mesh
+
+    tv = np.asarray(tpose_vertices, dtype=np.float64)
+    tv = tv - tv.mean(axis=0)
+    std = np.asarray(model.beta_std, dtype=np.float64)
+    z0 = np.zeros(len(std)) if start_beta is None else np.asarray(start_beta, dtype=np.float64) / std
+
+    def residual(z):
+        v, _ = tpose_mesh(model, z * std)
+        return (v - v.mean(axis=0) - tv).ravel()
+
+    return least_squares(residual, z0, diff_step=1e-2, max_nfev=max_nfev, method="lm").x * std
+
+
+def line_minimum(cost_fn, x, direction, steps) -> int:
+    """Index into ``steps`` (S,) of the lowest ``cost_fn`` (batch, ``(N, D) -> (N,)``) along
+    ``x + s * direction`` (both (D,))."""
+    xs = np.asarray(x, dtype=np.float64)[None] + np.outer(np.asarray(steps, dtype=np.float64), direction)
+    return int(np.argmin(np.asarray(cost_fn(xs), dtype=np.float64)))
+
+
+def model_floor(model, beta, truth_frames, cost_for, steps=np.linspace(-1.0, 1.0, 33)) -> dict:
+    """The height and arm span a perfect search would find, and the model's own pose error.
+
+    For each true frame (dicts with 'frame', 'pose', 'translation'; ``cost_for(frame)`` gives its
+    full-resolution batch cost over states ``(beta, pose, T)``), the state (``beta``, true pose)
+    is moved along the height direction (``steps`` x 0.2 prior std) and the arm-length direction
+    (``steps`` prior std) of the shape space (:func:`scapecap.fit.frame.shape_directions`,
+    :func:`scapecap.fit.frame.limb_length_directions`), and the T-pose height and arm span of the
+    lowest-cost shape are measured (:mod:`scapecap.measure.anthropometry`).
+
+    Returns {'height_m': (F,), 'arm_span_m': (F,), 'beta_height_m', 'beta_arm_span_m'} (the last
+    two of ``beta`` itself).
+    """
+    from scapecap.fit.frame import body_space, limb_length_directions, shape_directions
+    from scapecap.measure.anthropometry import arm_span, height
+    from scapecap.measure.tpose import tpose_mesh
+
+    space = body_space(model)
+    beta = np.asarray(beta, dtype=np.float64)
+    std = space.beta_std
+    dirs = {"height_m": (0.2 * shape_directions(model)[0] * std, height),
+            "arm_span_m": (limb_length_directions(model)["arms"] * std, arm_span)}
+    v0 = tpose_mesh(model, beta)[0]
+    out = {"beta_height_m": height(v0), "beta_arm_span_m": arm_span(v0)}
+    found = {key: [] for key in dirs}
+    for f in truth_frames:
+        cost = cost_for(f["frame"])
+        x = space.join(beta, f["pose"], f["translation"])
+        for key, (d, _) in dirs.items():
+            found[key].append(line_minimum(cost, x, np.concatenate([d, np.zeros(space.dim - space.n_betas)]), steps))
+    for key, (d, measure) in dirs.items():
+        vals = np.array([measure(tpose_mesh(model, beta + s * d)[0]) for s in steps])
+        out[key] = vals[np.asarray(found[key], dtype=int)]
+    return out

@@ -31,3 +31,62 @@ def test_point_triangle_distance_regions():
     want = [0.5, np.sqrt(2), 1.0, 1.0, np.sqrt(2) / 2, 1.0]
     got = point_triangle_distance(pts, np.repeat(a, 6, 0), np.repeat(b, 6, 0), np.repeat(c, 6, 0))
     np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_line_minimum_finds_the_lowest_step():
+    from scapecap.fit.evaluate import line_minimum
+
+    steps = np.linspace(-1, 1, 21)
+    x, d = np.array([1.0, 2.0]), np.array([0.0, 1.0])
+
+    def cost(xs):  # lowest at x + 0.3 d
+        return (xs[:, 1] - 2.3) ** 2 + xs[:, 0] ** 2
+
+    assert steps[line_minimum(cost, x, d, steps)] == pytest.approx(0.3)
+
+
+@pytest.fixture(scope="module")
+def scape_model():
+    from scapecap.body.model import DEFAULT_PATH, ScapeModel
+
+    if not DEFAULT_PATH.is_file():
+        pytest.skip("default model not built (make model)")
+    return ScapeModel.load()
+
+
+def test_project_tpose_recovers_a_shape_of_the_model(scape_model):
+    from scapecap.fit.evaluate import project_tpose
+    from scapecap.measure.tpose import tpose_mesh
+
+    m = scape_model
+    want = np.zeros(m.n_betas)
+    want[:4] = [0.8, -0.5, 0.4, 0.3]
+    want *= m.beta_std
+    start = want + 0.3 * m.beta_std * np.where(np.arange(m.n_betas) % 2, 1.0, -1.0)
+    v = tpose_mesh(m, want)[0] + [0.3, -0.2, 0.1]  # placement does not matter
+    got = project_tpose(m, v, start)
+    assert np.abs(tpose_mesh(m, got)[0] - tpose_mesh(m, want)[0]).max() < 2e-3
+
+
+def test_model_floor_measures_the_likelihood_minimum(scape_model):
+    """With a cost lowest at beta + 0.5 std along the arm-length direction, the floor reports that
+    shape's arm span, and the height of beta itself (the height scan's minimum is at step 0)."""
+    from scapecap.fit.evaluate import model_floor
+    from scapecap.fit.frame import body_space, limb_length_directions
+    from scapecap.measure.anthropometry import arm_span, height
+    from scapecap.measure.tpose import tpose_mesh
+
+    m = scape_model
+    space = body_space(m)
+    beta = np.zeros(m.n_betas)
+    target = beta + 0.5 * limb_length_directions(m)["arms"] * m.beta_std
+    frames = [{"frame": "f0", "pose": np.zeros(m.n_dof), "translation": np.zeros(3)}]
+
+    def cost_for(frame):
+        assert frame == "f0"
+        return lambda xs: np.sum(((space.split(xs)[0] - target) / m.beta_std) ** 2, axis=1)
+
+    floor = model_floor(m, beta, frames, cost_for, steps=np.linspace(-1, 1, 9))
+    assert floor["arm_span_m"][0] == pytest.approx(arm_span(tpose_mesh(m, target)[0]), abs=1e-6)
+    assert floor["height_m"][0] == pytest.approx(height(tpose_mesh(m, beta)[0]), abs=1e-6)
+    assert floor["beta_arm_span_m"] < floor["arm_span_m"][0]
