@@ -111,10 +111,12 @@ def _user_training_set(folder, template_path):
               help="Random poses added to the 59 scripted ones (walk, run, ...) of the pose set.")
 @click.option("--bodies", "n_bodies", type=click.IntRange(2), default=300, show_default=True,
               help="Bodies in the generated shape set.")
+@click.option("--pose-bodies", type=click.IntRange(0), default=0, show_default=True,
+              help="Bodies of the shape set also posed in the training poses (pose deformations pooled).")
 @click.option("--lowres-faces", type=click.IntRange(0), default=3000, show_default=True,
               help="Triangles of the low-resolution model (0: none).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the generated sets.")
-def command(output, meshes, template, components, variance, n_poses, n_bodies, lowres_faces, seed):
+def command(output, meshes, template, components, variance, n_poses, n_bodies, pose_bodies, lowres_faces, seed):
     """Learn a SCAPE body model (paper section 3) and write it as a .npz model file."""
     from tqdm import tqdm
 
@@ -138,7 +140,7 @@ def command(output, meshes, template, components, variance, n_poses, n_bodies, l
 
             if not assets.assets_available():
                 raise InputError("MakeHuman assets not found: run `make assets` (the anny wheel)")
-            ts = scape_data.training_set(seed=seed, n_poses=n_poses, n_shapes=n_bodies,
+            ts = scape_data.training_set(seed=seed, n_poses=n_poses, n_shapes=n_bodies, pose_bodies=pose_bodies,
                                          progress=lambda s, f: progress(s, 0.1 * f))
         arrays = learn.learn_model(
             ts, variance=variance, n_components=components, lowres_faces=lowres_faces,

@@ -44,6 +44,8 @@ def learn_arrays(
     *,
     pose_rotations=None,
     pose_joints=None,
+    pose_bodies=None,
+    pose_body_index=None,
     neighbors=None,
     shape_betas=None,
     kinematics="axis_angle",
@@ -71,6 +73,11 @@ def learn_arrays(
         Part rotations of the pose meshes from the skeleton (forward kinematics of the known
         joint angles); ``None`` estimates them by Procrustes alignment of each part.
     pose_joints : (K, J, 3) float or None, joint centres of the pose meshes (joint regressor).
+    pose_bodies : (M, V, 3) float or None, rest meshes of other bodies some pose meshes show;
+        ``pose_body_index`` (K,) int says which (-1: the template). Their pose deformations are
+        learned in the template's frame, ``Q dx = D^-1 R^T dy`` with D the body's eq.-3
+        deformation, and pooled with the template's; the active triangles, the placement and
+        the joint regressor use the template's pose meshes only. None: the template alone.
     neighbors : list of P lists or None
         The parts whose relative rotations drive each part's pose deformation; default its
         neighbours in the tree. Skinned training data should add every part whose skinning
@@ -120,6 +127,16 @@ def learn_arrays(
     dy = scape.triangle_edges(pose_meshes, faces)  # (K,F,3,2)
     rt = pose_rotations[:, fparts]  # (K,F,3,3)
     target = np.einsum("ktji,ktje->ktie", rt, dy)  # R^T dy
+    own = np.ones(len(pose_meshes), dtype=bool)  # the template's own pose meshes
+    if pose_bodies is not None:
+        index = np.asarray(pose_body_index, dtype=np.int64).reshape(len(pose_meshes))
+        own = index < 0
+        dk = qsolver.solve(scape.triangle_edges(np.asarray(pose_bodies, dtype=np.float64), faces))  # (M,F,3,3)
+        dinv = np.linalg.inv(dk)
+        for m in np.unique(index[~own]):
+            sel = np.flatnonzero(index == m)
+            target[sel] = np.einsum("tij,ktje->ktie", dinv[m], target[sel])  # D^-1 R^T dy
+        del dk, dinv
     q_edges = np.empty_like(target)
     for s in range(0, len(target), 16):
         q = qsolver.solve(target[s : s + 16])
@@ -128,7 +145,7 @@ def learn_arrays(
 
     # triangles that the pose set never deforms (beyond active_tol) keep Q = I: no regression
     # for them. Within each part the deforming ones come first (contiguous blocks).
-    active = np.abs(q_edges - rest).max(axis=(0, 2, 3)) > active_tol
+    active = np.abs(q_edges[own] - rest).max(axis=(0, 2, 3)) > active_tol
     faces_q = faces  # the face order of qsolver
     order = np.lexsort((~active, fparts))
     faces, fparts, rest, active = faces[order], fparts[order], rest[order], active[order]
@@ -207,8 +224,8 @@ def learn_arrays(
     jm = [shape_meshes]
     jj = [np.asarray(shape_joints, dtype=np.float64)]
     if pose_joints is not None:
-        jm.append(pose_meshes)
-        jj.append(np.asarray(pose_joints, dtype=np.float64))
+        jm.append(pose_meshes[own])
+        jj.append(np.asarray(pose_joints, dtype=np.float64)[own])
     jreg = scape.fit_joint_regressor(
         template, np.concatenate(jm), np.concatenate(jj), reference=jj[0].mean(axis=0)
     ).tocoo()
@@ -225,7 +242,8 @@ def learn_arrays(
     arrays["rest_offset"], arrays["rest_offset_basis"] = offset, offset_basis
     c_reg = jreg.tocsr()[root] @ template  # (3,) regressed rest root pivot
     arrays["place_coef"] = _placement_regression(
-        template, pose_meshes, pose_rotations, pose_joints, place_idx, root, c_reg, feats[root]
+        template, pose_meshes[own], pose_rotations[own], None if pose_joints is None else np.asarray(pose_joints)[own],
+        place_idx, root, c_reg, feats[root][own]
     ).astype(np.float32)
 
     meta = dict(
@@ -248,6 +266,8 @@ def learn_arrays(
         smooth_weight=smooth_weight,
         ridge=ridge,
     )
+    if pose_bodies is not None:
+        meta["pose_bodies"] = int(len(pose_bodies))
     arrays["metadata"] = np.array(json.dumps(meta))
     progress("done", 1.0)
     return arrays
@@ -382,6 +402,7 @@ class TrainingSet:
     shape_meshes : (N, V, 3), N bodies in the template pose
     shape_joints : (N, J, 3), their joint centres
     pose_rotations : (K, P, 3, 3) or None (Procrustes); pose_joints : (K, J, 3) or None
+    pose_bodies : (M, V, 3) or None, pose_body_index : (K,) or None (see `learn_arrays`)
     neighbors : list of P lists or None (see `learn_arrays`)
     kinematics : str, the skeleton's name in the model file
     source : str, for the metadata
@@ -397,6 +418,8 @@ class TrainingSet:
     shape_joints: np.ndarray
     pose_rotations: np.ndarray | None = None
     pose_joints: np.ndarray | None = None
+    pose_bodies: np.ndarray | None = None
+    pose_body_index: np.ndarray | None = None
     neighbors: list | None = None
     kinematics: str = "axis_angle"
     source: str = ""
@@ -422,12 +445,13 @@ def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, prog
     common = dict(
         kinematics=ts.kinematics, variance=variance, n_components=n_components, source=ts.source,
         pose_rotations=ts.pose_rotations, pose_joints=ts.pose_joints, neighbors=ts.neighbors,
-        **options,
+        pose_body_index=ts.pose_body_index, **options,
     )
     frac = 0.75 if lowres_faces else 1.0
     arrays = learn_arrays(
         ts.template, ts.faces, ts.vertex_parts, ts.parents, ts.part_names,
-        ts.pose_meshes, ts.shape_meshes, ts.shape_joints, progress=sub(0.0, frac), **common,
+        ts.pose_meshes, ts.shape_meshes, ts.shape_joints, pose_bodies=ts.pose_bodies, progress=sub(0.0, frac),
+        **common,
     )
     if not lowres_faces:
         return arrays
@@ -440,6 +464,7 @@ def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, prog
     low = learn_arrays(
         ts.template[keep], faces_low, ts.vertex_parts[keep], ts.parents, ts.part_names,
         ts.pose_meshes[:, keep], ts.shape_meshes[:, keep], ts.shape_joints,
+        pose_bodies=None if ts.pose_bodies is None else ts.pose_bodies[:, keep],
         progress=sub(frac + 0.05, 0.98), **common,
     )
     low["beta_mean"], low["beta_std"] = arrays["beta_mean"], arrays["beta_std"]

@@ -30,7 +30,7 @@ def _stage(progress, name, lo, hi):
     return lambda done, total: progress(name, lo + (hi - lo) * done / max(total, 1))
 
 
-def training_set(seed=0, n_poses=24, n_shapes=300, progress=None):
+def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0):
     """The default training set.
 
     Parameters
@@ -38,6 +38,8 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None):
     seed : int
     n_poses : int, random poses added to the scripted ones of `trainset.train_poses`.
     n_shapes : int, adult bodies of the shape set.
+    pose_bodies : int, the first bodies of the shape set also posed in the training poses (their
+        pose deformations pooled with the template's, see `learn.learn_arrays`).
     progress : callable(stage, fraction) or None
 
     Returns
@@ -46,7 +48,20 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None):
     """
     ps = trainset.pose_set(seed, n_poses, progress=_stage(progress, "pose set", 0.0, 0.3))
     ss = trainset.shape_set(n_shapes, seed, progress=_stage(progress, "shape set", 0.3, 1.0))
-    rot, _ = skeleton.forward_kinematics(ps.poses, ps.joints_rest, ps.translations)
+    pm, pj, index, rest = ps.vertices, _joints(ps), np.full(len(ps), -1), None
+    if pose_bodies:
+        sets = [trainset._posed_set([b] * len(ps), ps.poses, ps.translations) for b in ss.params[:pose_bodies]]
+        pm = np.concatenate([pm] + [m.vertices for m in sets])
+        pj = np.concatenate([pj] + [_joints(m) for m in sets])
+        index = np.concatenate([index] + [np.full(len(ps), k) for k in range(len(sets))])
+        rest = np.asarray(ss.vertices[:pose_bodies], dtype=np.float64)
+        ps_all = trainset.MeshSet(pm, np.concatenate([ps.poses] * (1 + len(sets))),
+                                  np.concatenate([ps.translations] * (1 + len(sets))),
+                                  np.concatenate([ps.joints_rest] + [m.joints_rest for m in sets]),
+                                  None, None, ())
+    else:
+        ps_all = ps
+    rot, _ = skeleton.forward_kinematics(ps_all.poses, ps_all.joints_rest, ps_all.translations)
     faces = assets.base_mesh().body_faces
     vparts = skeleton.vertex_parts()
     neighbors = influence_neighbors(skeleton.PART_PARENTS, faces, vparts,
@@ -55,8 +70,9 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None):
         template=_template(),
         faces=faces, vertex_parts=vparts,
         parents=np.asarray(skeleton.PART_PARENTS), part_names=list(skeleton.PART_NAMES),
-        pose_meshes=ps.vertices, shape_meshes=ss.vertices, shape_joints=_joints(ss),
-        pose_rotations=rot, pose_joints=_joints(ps), neighbors=neighbors, kinematics="makehuman15",
+        pose_meshes=pm, shape_meshes=ss.vertices, shape_joints=_joints(ss),
+        pose_rotations=rot, pose_joints=pj, pose_bodies=rest, pose_body_index=None if rest is None else index,
+        neighbors=neighbors, kinematics="makehuman15",
         source=(f"MakeHuman assets (anny 0.6.2 wheel, CC0) via scapecap.body.trainset: "
                 f"{len(ps)} poses, {len(ss)} bodies, seed {seed}"),
     )

@@ -73,3 +73,26 @@ def test_joint_regressor_small_fit():
     J, N = S.rest_joints(test)
     Jh = np.stack([Rp @ v[:13380] for v in test])
     assert np.linalg.norm(Jh - J, axis=2).mean() < 0.01  # under 1 cm with a small fit
+
+
+@needs_assets
+def test_training_set_with_pose_bodies():
+    """``pose_bodies``: the first shape-set bodies in the training poses too, indexed, with their
+    own rotations (the same angles) and rest meshes; without it the template alone."""
+    from scapecap.body import scape_data
+
+    plain = scape_data.training_set(n_poses=0, n_shapes=3)
+    ts = scape_data.training_set(n_poses=0, n_shapes=3, pose_bodies=2)
+    k = len(plain.pose_meshes)
+    assert plain.pose_bodies is None and plain.pose_body_index is None
+    assert ts.pose_meshes.shape == (3 * k,) + plain.pose_meshes.shape[1:]
+    np.testing.assert_array_equal(ts.pose_meshes[:k], plain.pose_meshes)
+    np.testing.assert_array_equal(ts.pose_body_index, np.repeat([-1, 0, 1], k))
+    np.testing.assert_allclose(ts.pose_bodies, ts.shape_meshes[:2])
+    np.testing.assert_allclose(ts.pose_rotations[k:2 * k], plain.pose_rotations, atol=1e-12)
+    assert ts.pose_joints.shape[0] == 3 * k
+    # body 0 posed: its rest pose (pose 0 of the scripted set is not guaranteed to be zero, so
+    # check the edge lengths of a rigid part instead: the head keeps body 0's rest edges)
+    head = np.flatnonzero(np.asarray(S.vertex_parts()) == S.PART_NAMES.index("head"))[:50]
+    a, b = ts.pose_meshes[k][head], ts.pose_bodies[0][head]
+    np.testing.assert_allclose(np.linalg.norm(a - a[0], axis=1), np.linalg.norm(b - b[0], axis=1), atol=2e-3)

@@ -186,3 +186,31 @@ def test_regress_joints_batch(model):
     np.testing.assert_allclose(jm, jb, atol=5e-3)
     with pytest.raises(ValueError, match="vertices must be"):
         model.regress_joints(np.zeros((5, 3)))
+
+
+def test_pose_deformations_pooled_over_bodies(data):
+    """A second body posed in the training poses (``pose_bodies``): an unseen body like it is
+    posed closer to its skinned truth than by the model learned from the template's poses alone."""
+    from scapecap.body.learn import project_shapes
+
+    args = (data["template"], data["faces"], data["vertex_parts"], data["parents"], ["a", "b", "c"])
+    rest = dict(shape_meshes=data["shape_meshes"], shape_joints=data["shape_joints"])
+    base = ScapeModel.from_arrays(learn.learn_arrays(*args, data["pose_meshes"], pose_rotations=data["pose_rotations"],
+                                                     pose_joints=data["pose_joints"], **rest))
+    bv, bj = tube.tube_shape(data["template"], data["joints"], (1.1, 1.4, 1.3, 1.4))
+    pm, pj, pr = zip(*[tube.tube_pose(bv, bj, q, data["parents"]) for q in data["poses"]])
+    k = len(data["poses"])
+    pooled = ScapeModel.from_arrays(learn.learn_arrays(
+        *args, np.concatenate([data["pose_meshes"], pm]), pose_rotations=np.concatenate([data["pose_rotations"], pr]),
+        pose_joints=np.concatenate([data["pose_joints"], pj]), pose_bodies=bv[None],
+        pose_body_index=np.r_[np.full(k, -1), np.zeros(k, int)], **rest))
+    hv, hj = tube.tube_shape(data["template"], data["joints"], (1.05, 1.3, 1.35, 1.3))  # unseen, alike
+    rng = np.random.default_rng(1)
+    qs = rng.uniform(-0.9, 0.9, (6, 9))
+    err = {}
+    for name, m in (("base", base), ("pooled", pooled)):
+        b = project_shapes(m, hv[None])[0]
+        err[name] = np.mean([np.linalg.norm(m.mesh(b, q, np.zeros(3)) - tube.tube_pose(hv, hj, q, data["parents"])[0],
+                                            axis=1).mean() for q in qs])
+    assert err["pooled"] < 0.8 * err["base"]
+    assert pooled.metadata["pose_bodies"] == 1 and "pose_bodies" not in base.metadata
