@@ -116,7 +116,11 @@ class TrackSettings:
 
     particles, layers : the per-frame annealed search.
     init_particles, init_layers : the broad search of an initialization; init_restarts : how many
-        independent initializations are run (the lowest cost wins).
+        independent initializations are run (the lowest cost wins). 3: on a synthesized walk
+        (``synth --seed 41``) 2 restarts put the heading 1.49 rad off at seed 0 (first-frame
+        cost 0.416, right at seeds 1 and 2: 0.33-0.36), and the fit from that track missed the
+        body (39 mm surface distance); a third restart found it (0.338, 0.19 rad off). The
+        restarts draw in turn from one generator, so the first two are those of 2 restarts.
     noise : diffusion sigma at layer 0 as a fraction of each angle's range (capped at ``max_sigma``).
     init_noise : the same for initializations.
     translation_sigma_m : diffusion sigma of T at layer 0 (frame to frame), meters.
@@ -133,7 +137,7 @@ class TrackSettings:
     layers: int = 8
     init_particles: int = 300
     init_layers: int = 12
-    init_restarts: int = 2
+    init_restarts: int = 3
     noise: float = 0.06
     init_noise: float = 0.2
     max_sigma: float = 0.3

@@ -152,3 +152,26 @@ def test_heading_probes_only_lower_the_initialization_cost(setup):
     (s0, c0, e0), (s1, c1, e1) = out[()], out[(-0.3, 0.3)]
     assert c1 <= c0
     assert e1 - e0 >= 2 * FAST.init_particles * FAST.layers  # a full search per probe
+
+
+def test_a_third_restart_only_lowers_the_initialization_cost(setup):
+    """Restarts draw in turn from one generator: 3 restarts run the 2 of init_restarts=2 and one
+    more, so the lowest cost can only fall, for one more restart's evaluations."""
+    from dataclasses import replace
+
+    from scapecap.track.visual_hull import carve
+
+    body, cams, truth, masks = setup
+    out = {}
+    for restarts in (2, 3):
+        settings = replace(FAST, init_particles=100, init_layers=6, heading_probes=(), init_restarts=restarts)
+        tr = Tracker(cams, settings, body=body, undistort=False)
+        try:
+            tr.cost.set_frame(list(masks[0]))
+            hull = carve(cams, list(masks[0]), fine=0.03)
+            out[restarts] = tr.initialize(hull, np.random.default_rng(5))
+        finally:
+            tr.release()
+    (s2, c2, e2), (s3, c3, e3) = out[2], out[3]
+    assert c3 <= c2
+    assert e3 * 2 == e2 * 3  # the same work per restart
