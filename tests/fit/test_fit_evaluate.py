@@ -45,20 +45,11 @@ def test_line_minimum_finds_the_lowest_step():
     assert steps[line_minimum(cost, x, d, steps)] == pytest.approx(0.3)
 
 
-@pytest.fixture(scope="module")
-def scape_model():
-    from scapecap.body.model import DEFAULT_PATH, ScapeModel
-
-    if not DEFAULT_PATH.is_file():
-        pytest.skip("default model not built (make model)")
-    return ScapeModel.load()
-
-
-def test_project_tpose_recovers_a_shape_of_the_model(scape_model):
+def test_project_tpose_recovers_a_shape_of_the_model(scape):
     from scapecap.fit.evaluate import project_tpose
     from scapecap.measure.tpose import tpose_mesh
 
-    m = scape_model
+    m = scape
     want = np.zeros(m.n_betas)
     want[:4] = [0.8, -0.5, 0.4, 0.3]
     want *= m.beta_std
@@ -68,7 +59,7 @@ def test_project_tpose_recovers_a_shape_of_the_model(scape_model):
     assert np.abs(tpose_mesh(m, got)[0] - tpose_mesh(m, want)[0]).max() < 2e-3
 
 
-def test_model_floor_measures_the_likelihood_minimum(scape_model):
+def test_model_floor_measures_the_likelihood_minimum(scape):
     """With a cost lowest at beta + 0.5 std along the arm-length direction, the floor reports that
     shape's arm span, and the height of beta itself (the height scan's minimum is at step 0)."""
     from scapecap.fit.evaluate import model_floor
@@ -76,7 +67,7 @@ def test_model_floor_measures_the_likelihood_minimum(scape_model):
     from scapecap.measure.anthropometry import arm_span, height
     from scapecap.measure.tpose import tpose_mesh
 
-    m = scape_model
+    m = scape
     space = body_space(m)
     beta = np.zeros(m.n_betas)
     target = beta + 0.5 * limb_length_directions(m)["arms"] * m.beta_std

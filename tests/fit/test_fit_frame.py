@@ -74,15 +74,6 @@ def test_fixed_shape_is_kept_and_no_refine(setup):
     assert r.record["refine"]["evaluations"] == 0 and r.record["shared_shape"]
 
 
-@pytest.fixture(scope="module")
-def scape():
-    from scapecap.body.model import DEFAULT_PATH, ScapeModel
-
-    if not DEFAULT_PATH.is_file():
-        pytest.skip("default model not built (make model)")
-    return ScapeModel.load()
-
-
 def _walking_state(space):
     from scapecap.body import skeleton as sk
 

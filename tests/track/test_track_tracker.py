@@ -132,24 +132,25 @@ def test_tracker_cost_uses_the_exact_distance_transform(setup):
         cost.release()
 
 
+def _initialize(setup, settings, seed):
+    """One hull initialization of the first synthetic frame: (state, cost, evaluations)."""
+    from scapecap.track.visual_hull import carve
+
+    body, cams, truth, masks = setup
+    tr = Tracker(cams, settings, body=body, undistort=False)
+    try:
+        tr.cost.set_frame(list(masks[0]))
+        return tr.initialize(carve(cams, list(masks[0]), fine=0.03), np.random.default_rng(seed))
+    finally:
+        tr.release()
+
+
 def test_heading_probes_only_lower_the_initialization_cost(setup):
     """The probes run after the rest of the initialization (same random draws before them), so the
     initialization with probes costs at most what it costs without, and spends their searches."""
     from dataclasses import replace
 
-    from scapecap.track.visual_hull import carve
-
-    body, cams, truth, masks = setup
-    out = {}
-    for probes in ((), (-0.3, 0.3)):
-        tr = Tracker(cams, replace(FAST, heading_probes=probes), body=body, undistort=False)
-        try:
-            tr.cost.set_frame(list(masks[0]))
-            hull = carve(cams, list(masks[0]), fine=0.03)
-            out[probes] = tr.initialize(hull, np.random.default_rng(3))
-        finally:
-            tr.release()
-    (s0, c0, e0), (s1, c1, e1) = out[()], out[(-0.3, 0.3)]
+    (s0, c0, e0), (s1, c1, e1) = [_initialize(setup, replace(FAST, heading_probes=p), 3) for p in ((), (-0.3, 0.3))]
     assert c1 <= c0
     assert e1 - e0 >= 2 * FAST.init_particles * FAST.layers  # a full search per probe
 
@@ -159,19 +160,7 @@ def test_a_third_restart_only_lowers_the_initialization_cost(setup):
     more, so the lowest cost can only fall, for one more restart's evaluations."""
     from dataclasses import replace
 
-    from scapecap.track.visual_hull import carve
-
-    body, cams, truth, masks = setup
-    out = {}
-    for restarts in (2, 3):
-        settings = replace(FAST, init_particles=100, init_layers=6, heading_probes=(), init_restarts=restarts)
-        tr = Tracker(cams, settings, body=body, undistort=False)
-        try:
-            tr.cost.set_frame(list(masks[0]))
-            hull = carve(cams, list(masks[0]), fine=0.03)
-            out[restarts] = tr.initialize(hull, np.random.default_rng(5))
-        finally:
-            tr.release()
-    (s2, c2, e2), (s3, c3, e3) = out[2], out[3]
+    quick = replace(FAST, init_particles=100, init_layers=6, heading_probes=())
+    (s2, c2, e2), (s3, c3, e3) = [_initialize(setup, replace(quick, init_restarts=r), 5) for r in (2, 3)]
     assert c3 <= c2
     assert e3 * 2 == e2 * 3  # the same work per restart
