@@ -48,20 +48,12 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0)
     """
     ps = trainset.pose_set(seed, n_poses, progress=_stage(progress, "pose set", 0.0, 0.3))
     ss = trainset.shape_set(n_shapes, seed, progress=_stage(progress, "shape set", 0.3, 1.0))
-    pm, pj, index, rest = ps.vertices, _joints(ps), np.full(len(ps), -1), None
-    if pose_bodies:
-        sets = [trainset._posed_set([b] * len(ps), ps.poses, ps.translations) for b in ss.params[:pose_bodies]]
-        pm = np.concatenate([pm] + [m.vertices for m in sets])
-        pj = np.concatenate([pj] + [_joints(m) for m in sets])
-        index = np.concatenate([index] + [np.full(len(ps), k) for k in range(len(sets))])
-        rest = np.asarray(ss.vertices[:pose_bodies], dtype=np.float64)
-        ps_all = trainset.MeshSet(pm, np.concatenate([ps.poses] * (1 + len(sets))),
-                                  np.concatenate([ps.translations] * (1 + len(sets))),
-                                  np.concatenate([ps.joints_rest] + [m.joints_rest for m in sets]),
-                                  None, None, ())
-    else:
-        ps_all = ps
-    rot, _ = skeleton.forward_kinematics(ps_all.poses, ps_all.joints_rest, ps_all.translations)
+    sets = [ps] + [trainset._posed_set([b] * len(ps), ps.poses, ps.translations) for b in ss.params[:pose_bodies]]
+    pm = np.concatenate([m.vertices for m in sets])
+    pj = np.concatenate([_joints(m) for m in sets])
+    rot = np.concatenate([skeleton.forward_kinematics(m.poses, m.joints_rest, m.translations)[0] for m in sets])
+    rest = np.asarray(ss.vertices[:pose_bodies], dtype=np.float64) if pose_bodies else None
+    index = np.repeat(np.arange(len(sets)) - 1, len(ps)) if pose_bodies else None  # -1: the template
     faces = assets.base_mesh().body_faces
     vparts = skeleton.vertex_parts()
     neighbors = influence_neighbors(skeleton.PART_PARENTS, faces, vparts,
@@ -71,7 +63,7 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0)
         faces=faces, vertex_parts=vparts,
         parents=np.asarray(skeleton.PART_PARENTS), part_names=list(skeleton.PART_NAMES),
         pose_meshes=pm, shape_meshes=ss.vertices, shape_joints=_joints(ss),
-        pose_rotations=rot, pose_joints=pj, pose_bodies=rest, pose_body_index=None if rest is None else index,
+        pose_rotations=rot, pose_joints=pj, pose_bodies=rest, pose_body_index=index,
         neighbors=neighbors, kinematics="makehuman15",
         source=(f"MakeHuman assets (anny 0.6.2 wheel, CC0) via scapecap.body.trainset: "
                 f"{len(ps)} poses, {len(ss)} bodies, seed {seed}"),

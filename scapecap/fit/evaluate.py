@@ -205,7 +205,7 @@ def line_minimum(cost_fn, x, direction, steps) -> int:
 
 
 def model_floor(model, beta, truth_frames, cost_for, steps=np.linspace(-1.0, 1.0, 33)) -> dict:
-    """The height and arm span a perfect search would find, and the model's own pose error.
+    """The height and arm span a perfect search would find at the true poses.
 
     For each true frame (dicts with 'frame', 'pose', 'translation'; ``cost_for(frame)`` gives its
     full-resolution batch cost over states ``(beta, pose, T)``), the state (``beta``, true pose)
