@@ -91,8 +91,7 @@ def test_training_set_with_pose_bodies():
     np.testing.assert_allclose(ts.pose_bodies, ts.shape_meshes[:2])
     np.testing.assert_allclose(ts.pose_rotations[k:2 * k], plain.pose_rotations, atol=1e-12)
     assert ts.pose_joints.shape[0] == 3 * k
-    # body 0 posed: its rest pose (pose 0 of the scripted set is not guaranteed to be zero, so
-    # check the edge lengths of a rigid part instead: the head keeps body 0's rest edges)
+    # the meshes k..2k are body 0's: a part that moves rigidly (the head) keeps its rest distances
     head = np.flatnonzero(np.asarray(S.vertex_parts()) == S.PART_NAMES.index("head"))[:50]
     a, b = ts.pose_meshes[k][head], ts.pose_bodies[0][head]
     np.testing.assert_allclose(np.linalg.norm(a - a[0], axis=1), np.linalg.norm(b - b[0], axis=1), atol=2e-3)
