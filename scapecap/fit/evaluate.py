@@ -228,12 +228,14 @@ def model_floor(model, beta, truth_frames, cost_for, steps=np.linspace(-1.0, 1.0
             "arm_span_m": (limb_length_directions(model)["arms"] * std, arm_span)}
     v0 = tpose_mesh(model, beta)[0]
     out = {"beta_height_m": height(v0), "beta_arm_span_m": arm_span(v0)}
+    pad = np.zeros(space.dim - space.n_betas)
+    full = {key: np.concatenate([d, pad]) for key, (d, _) in dirs.items()}  # (D,) state directions
     found = {key: [] for key in dirs}
     for f in truth_frames:
         cost = cost_for(f["frame"])
         x = space.join(beta, f["pose"], f["translation"])
-        for key, (d, _) in dirs.items():
-            found[key].append(line_minimum(cost, x, np.concatenate([d, np.zeros(space.dim - space.n_betas)]), steps))
+        for key in dirs:
+            found[key].append(line_minimum(cost, x, full[key], steps))
     for key, (d, measure) in dirs.items():
         vals = np.array([measure(tpose_mesh(model, beta + s * d)[0]) for s in steps])
         out[key] = vals[np.asarray(found[key], dtype=int)]
