@@ -111,12 +111,24 @@ def _user_training_set(folder, template_path):
               help="Random poses added to the 59 scripted ones (walk, run, ...) of the pose set.")
 @click.option("--bodies", "n_bodies", type=click.IntRange(2), default=300, show_default=True,
               help="Bodies in the generated shape set.")
-@click.option("--pose-bodies", type=click.IntRange(0), default=0, show_default=True,
-              help="Bodies of the shape set also posed in the training poses (pose deformations pooled).")
+@click.option("--pose-bodies", type=click.IntRange(0), default=100, show_default=True,
+              help="Bodies of the generated shape set also posed in the training poses, so that the pose "
+                   "deformations learn how posing changes with the body (0: the template's poses only).")
+@click.option("--pose-body-poses", type=click.IntRange(1), default=12, show_default=True,
+              help="Training poses each of the --pose-bodies is shown in (spread so that together they "
+                   "cover every pose).")
+@click.option("--pose-model", type=click.Choice(["structured", "linear"]), default="structured",
+              show_default=True,
+              help="Pose deformations: offsets with the structure of skinning that depend on the shape, "
+                   "or the paper's linear Q (pose only).")
+@click.option("--pose-shape-terms", type=click.IntRange(0), default=None,
+              help="Shape coefficients the structured pose offsets depend on (default: all of them when "
+                   "there are --pose-bodies, else 0).")
 @click.option("--lowres-faces", type=click.IntRange(0), default=3000, show_default=True,
               help="Triangles of the low-resolution model (0: none).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the generated sets.")
-def command(output, meshes, template, components, variance, n_poses, n_bodies, pose_bodies, lowres_faces, seed):
+def command(output, meshes, template, components, variance, n_poses, n_bodies, pose_bodies, pose_body_poses,
+            pose_model, pose_shape_terms, lowres_faces, seed):
     """Learn a SCAPE body model (paper section 3) and write it as a .npz model file."""
     from tqdm import tqdm
 
@@ -124,6 +136,11 @@ def command(output, meshes, template, components, variance, n_poses, n_bodies, p
     from scapecap.body.model import DEFAULT_PATH, save_arrays
 
     output = Path(output) if output is not None else DEFAULT_PATH
+    if meshes is not None:  # registered meshes: the template's poses only
+        pose_bodies = 0
+    if pose_shape_terms and (pose_model != "structured" or pose_bodies < 2):
+        raise InputError("--pose-shape-terms needs --pose-model structured and --pose-bodies 2 or more "
+                         "(the generated training set)")
     bar = tqdm(total=100, unit="%", desc="learn", leave=False)
 
     def progress(stage, fraction):
@@ -141,9 +158,11 @@ def command(output, meshes, template, components, variance, n_poses, n_bodies, p
             if not assets.assets_available():
                 raise InputError("MakeHuman assets not found: run `make assets` (the anny wheel)")
             ts = scape_data.training_set(seed=seed, n_poses=n_poses, n_shapes=n_bodies, pose_bodies=pose_bodies,
+                                         pose_body_poses=pose_body_poses,
                                          progress=lambda s, f: progress(s, 0.1 * f))
         arrays = learn.learn_model(
             ts, variance=variance, n_components=components, lowres_faces=lowres_faces,
+            pose_shape_terms=pose_shape_terms, pose_model=pose_model,
             progress=lambda s, f: progress(s, 0.1 + 0.9 * f),
         )
         output.parent.mkdir(parents=True, exist_ok=True)

@@ -46,6 +46,9 @@ def learn_arrays(
     pose_joints=None,
     pose_bodies=None,
     pose_body_index=None,
+    pose_body_betas=None,
+    pose_model="linear",
+    pose_shape_terms=None,
     neighbors=None,
     shape_betas=None,
     kinematics="axis_angle",
@@ -78,6 +81,14 @@ def learn_arrays(
         learned in the template's frame, ``Q dx = D^-1 R^T dy`` with D the body's eq.-3
         deformation, and pooled with the template's; the active triangles, the placement and
         the joint regressor use the template's pose meshes only. None: the template alone.
+    pose_body_betas : (M, k) float or None, the pose bodies' shape coefficients; None projects
+        their deformations on the shape basis.
+    pose_model : "linear" (the paper's Q_alpha, `scape.fit_pose_regression`) or "structured"
+        (`scape.fit_structured_pose_regression`: pose offsets added to the body's rest edges D dx,
+        with the structure of skinning, and depending on the shape).
+    pose_shape_terms : int L or None, for "structured": the offsets depend on the first L shape
+        coefficients (needs ``pose_bodies``); None: all k of them if there are pose bodies, else
+        0. "linear" takes 0 only (the paper's Q depends on the pose alone).
     neighbors : list of P lists or None
         The parts whose relative rotations drive each part's pose deformation; default its
         neighbours in the tree. Skinned training data should add every part whose skinning
@@ -128,24 +139,42 @@ def learn_arrays(
     rt = pose_rotations[:, fparts]  # (K,F,3,3)
     target = np.einsum("ktji,ktje->ktie", rt, dy)  # R^T dy
     own = np.ones(len(pose_meshes), dtype=bool)  # the template's own pose meshes
+    index = -np.ones(len(pose_meshes), dtype=np.int64)
+    if pose_model not in ("linear", "structured"):
+        raise ValueError(f"pose_model: expected 'linear' or 'structured'; got {pose_model!r}")
+    structured = pose_model == "structured"
+    if pose_shape_terms and not (structured and pose_bodies is not None):
+        raise ValueError("pose_shape_terms needs pose_model='structured' and pose_bodies (other bodies posed)")
+    dk = None
     if pose_bodies is not None:
         index = np.asarray(pose_body_index, dtype=np.int64).reshape(len(pose_meshes))
         own = index < 0
         dk = qsolver.solve(scape.triangle_edges(np.asarray(pose_bodies, dtype=np.float64), faces))  # (M,F,3,3)
+    if pose_bodies is not None and not structured:
         dinv = np.linalg.inv(dk)
         for m in np.unique(index[~own]):
             sel = np.flatnonzero(index == m)
             target[sel] = np.einsum("tij,ktje->ktie", dinv[m], target[sel])  # D^-1 R^T dy
-        del dk, dinv
-    q_edges = np.empty_like(target)
-    for s in range(0, len(target), 16):
-        q = qsolver.solve(target[s : s + 16])
-        q_edges[s : s + 16] = np.einsum("ktij,tje->ktie", q, rest)  # Q dx
-        progress("pose deformations", 0.1 + 0.3 * min(1.0, (s + 16) / len(target)))
+        del dinv
+    if structured:  # offsets o = R^T dy - dx_body
+        q_edges = target
+        q_edges[own] -= rest
+        if pose_bodies is not None:
+            body_edges = scape.triangle_edges(np.asarray(pose_bodies, dtype=np.float64), faces)
+            for m in np.unique(index[~own]):
+                q_edges[index == m] -= body_edges[m]
+            del body_edges
+    else:
+        q_edges = np.empty_like(target)
+        for s in range(0, len(target), 16):
+            q = qsolver.solve(target[s : s + 16])
+            q_edges[s : s + 16] = np.einsum("ktij,tje->ktie", q, rest)  # Q dx
+            progress("pose deformations", 0.1 + 0.3 * min(1.0, (s + 16) / len(target)))
+    del target, dy, rt
 
     # triangles that the pose set never deforms (beyond active_tol) keep Q = I: no regression
     # for them. Within each part the deforming ones come first (contiguous blocks).
-    active = np.abs(q_edges[own] - rest).max(axis=(0, 2, 3)) > active_tol
+    active = np.abs(q_edges[own] - (0.0 if structured else rest)).max(axis=(0, 2, 3)) > active_tol
     faces_q = faces  # the face order of qsolver
     order = np.lexsort((~active, fparts))
     faces, fparts, rest, active = faces[order], fparts[order], rest[order], active[order]
@@ -155,31 +184,19 @@ def learn_arrays(
     root = int(np.nonzero(parents < 0)[0][0])
     place_idx = np.nonzero(vertex_parts == root)[0]
 
-    # -- Q_alpha(R): linear regression on the adjacent joints' relative rotations -------------
-    progress("pose regression", 0.4)
-    if neighbors is None:
-        neighbors = scape.part_neighbors(parents)
-    neighbors = [sorted(set(int(q) for q in nb) - {p}) for p, nb in enumerate(neighbors)]
-    feats = scape.pose_features(pose_rotations, neighbors)
-    coefs = scape.fit_pose_regression(feats, q_edges, rest, np.where(active, fparts, -1), ridge=ridge)
-    pslices = [(s, s + int(na)) for (s, _), na in zip(_slices(fparts, n_parts), n_active)]
-    fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 0, 2), pslices)
-    pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 1, 3)) ** 2)))
-    del fit, q_edges, target, dy
-
     # -- eq. 3: D per body (rest pose: R = I, Q = Q_alpha(I) = I, so the source edges are the
     # template's again and eq. 2's factorization serves eq. 3 too) ---------------------------
-    progress("shape deformations", 0.5)
+    progress("shape deformations", 0.4)
     dsolver = qsolver
     dys = scape.triangle_edges(shape_meshes, faces_q)
     dmats = np.empty((len(shape_meshes), n_faces, 3, 3))
     for s in range(0, len(dys), 16):
         dmats[s : s + 16] = dsolver.solve(dys[s : s + 16])[:, order]
-        progress("shape deformations", 0.5 + 0.3 * min(1.0, (s + 16) / len(dys)))
+        progress("shape deformations", 0.4 + 0.3 * min(1.0, (s + 16) / len(dys)))
     del dsolver, dys
 
     # -- PCA ---------------------------------------------------------------------------------
-    progress("shape PCA", 0.8)
+    progress("shape PCA", 0.7)
     if shape_betas is None:
         basis, betas, explained = scape.shape_pca(dmats, variance=variance, n_components=n_components)
     else:  # coefficients given (the full model's): the basis that reproduces them best
@@ -190,11 +207,40 @@ def learn_arrays(
         explained = np.repeat(explained, len(basis))
     del dmats
     k = len(basis)
+    std = betas.std(axis=0)
+    if pose_bodies is not None and pose_body_betas is None:  # project their D on the basis
+        x = (dk[:, order] - np.eye(3)).reshape(len(dk), -1)
+        pose_body_betas = np.linalg.lstsq(basis.T, x.T, rcond=None)[0].T
+    del dk
+
+    # -- Q_alpha(R): linear regression on the adjacent joints' relative rotations -------------
+    progress("pose regression", 0.75)
+    if neighbors is None:
+        neighbors = scape.part_neighbors(parents)
+    neighbors = [sorted(set(int(q) for q in nb) - {p}) for p, nb in enumerate(neighbors)]
+    feats = scape.pose_features(pose_rotations, neighbors)
+    n_terms = int(pose_shape_terms if pose_shape_terms is not None else
+                  (k if structured and pose_bodies is not None else 0))
+    if n_terms > k:
+        raise ValueError(f"pose_shape_terms {n_terms} exceeds the {k} shape components")
+    z = np.zeros((len(pose_meshes), n_terms))
+    if n_terms:
+        z[~own] = np.asarray(pose_body_betas, dtype=np.float64)[index[~own], :n_terms] / std[:n_terms]
+    pslices = [(s, s + int(na)) for (s, _), na in zip(_slices(fparts, n_parts), n_active)]
+    if structured:
+        coefs = scape.fit_structured_pose_regression(feats, q_edges, np.where(active, fparts, -1), z, ridge=ridge)
+        fit = scape.predict_structured_offsets(feats, coefs, z, n_faces, pslices)
+    else:
+        coefs = scape.fit_pose_regression(feats, q_edges, rest, np.where(active, fparts, -1), ridge=ridge)
+        fit = scape.predict_pose_edges(feats, coefs, rest.transpose(1, 0, 2), pslices)
+    pose_fit_rms = float(np.sqrt(np.mean((fit - q_edges.transpose(0, 2, 1, 3)) ** 2)))
+    del fit, q_edges
+
     basis_cm = basis.reshape(k, n_faces, 3, 3).transpose(0, 2, 3, 1).reshape(k, -1)  # (k,(i,j,t))
     scale = np.abs(basis_cm).max(axis=1)
     scale[scale == 0] = 1.0
     beta_mean = betas.mean(axis=0)
-    beta_std = betas.std(axis=0)
+    beta_std = std
 
     arrays = dict(
         format_version=np.array(1),
@@ -218,6 +264,10 @@ def learn_arrays(
     )
     # float16 storage of the pose coefficients: relative error 5e-4 of values that move edges
     # by millimetres, i.e. well below a micrometre
+    if n_terms:  # Q's shape coefficients z = beta[:L] * pose_shape_scale
+        arrays["pose_shape_scale"] = (1.0 / std[:n_terms]).astype(np.float32)
+    if structured:
+        arrays["pose_model"] = np.array("structured")
 
     # -- joint regressor and rest placement ----------------------------------------------------
     progress("joints", 0.9)
@@ -268,6 +318,11 @@ def learn_arrays(
     )
     if pose_bodies is not None:
         meta["pose_bodies"] = int(len(pose_bodies))
+        arrays["pose_body_betas"] = np.asarray(pose_body_betas, dtype=np.float32)
+    if n_terms:
+        meta["pose_shape_terms"] = n_terms
+    if structured:
+        meta["pose_model"] = "structured"
     arrays["metadata"] = np.array(json.dumps(meta))
     progress("done", 1.0)
     return arrays
@@ -461,6 +516,9 @@ def learn_model(ts, *, variance=0.95, n_components=None, lowres_faces=3000, prog
     keep, faces_low = lowres.decimate(ts.template, ts.faces, lowres_faces, ts.vertex_parts)
     common["n_components"] = None
     common["shape_betas"] = arrays["shape_betas"].astype(np.float64)  # same shape coordinates
+    if "pose_body_betas" in arrays:
+        common["pose_body_betas"] = arrays["pose_body_betas"].astype(np.float64)
+    common["pose_shape_terms"] = len(arrays.get("pose_shape_scale", ()))  # the full model's L
     low = learn_arrays(
         ts.template[keep], faces_low, ts.vertex_parts[keep], ts.parents, ts.part_names,
         ts.pose_meshes[:, keep], ts.shape_meshes[:, keep], ts.shape_joints,

@@ -9,7 +9,9 @@ A mesh is built in four steps (all batched over hypotheses):
    affine in beta and precomputed per component at load time;
 2. forward kinematics of the pose: part rotations ``R`` (P, 3, 3) and posed joints;
 3. target edges ``e_t = R_p(t) D_t(beta) Q_t(R) dx_t`` (eq. 1; ``D = mu + U beta`` with mu the
-   identity, ``Q dx`` from the linear pose regression), and the factorized solve of eq. 4;
+   identity, ``Q dx`` from the linear pose regression), or in a "structured" model
+   ``e_t = R_p(t) (D_t(beta) dx_t + o_t(R, beta))`` with the offsets o of
+   `scape.fit_structured_pose_regression`; and the factorized solve of eq. 4;
 4. placement: the mesh is translated so that its regressed root joint lies at the posed root
    joint plus ``translation``.
 
@@ -166,6 +168,14 @@ class ScapeModel:
         for r, c in sizes:
             self._coefs.append(flat[off : off + r * c].reshape(r, c))
             off += r * c
+        # "structured": pose offsets sum_c F_c u_c(z) added to D dx, with z the first L shape
+        # coefficients in prior standard deviations (scape.fit_structured_pose_regression)
+        self.pose_model = str(a.get("pose_model", "linear"))
+        self._zscale = np.asarray(a.get("pose_shape_scale", np.zeros(0)), dtype=np.float32)  # (L,)
+        self.n_pose_shape_terms = len(self._zscale)
+        if self.pose_model not in ("linear", "structured") or (self.pose_model == "linear" and len(self._zscale)):
+            raise InputError(f"model file: pose_model {self.pose_model!r} with {len(self._zscale)} shape terms "
+                             "(expected 'linear' with none or 'structured')")
         counts = np.bincount(self.face_parts, minlength=self.n_parts)
         starts = np.concatenate([[0], np.cumsum(counts)])
         self._slices = [(int(starts[i]), int(starts[i + 1])) for i in range(self.n_parts)]
@@ -401,8 +411,17 @@ class ScapeModel:
         # the regression maps with their columns reordered (coord, triangle, edge) -> (edge,
         # coord, triangle), for offsets with the triangle index innermost
         self._coefs_t = []
+        n1 = 1 + self.n_pose_shape_terms
         for (a0, a1), c in zip(self._active_slices, self._coefs):
             m = a1 - a0
+            if self.pose_model == "structured":  # rows (c, j, l) -> (l, (c, j)), columns (edge, face)
+                if c.shape[1] != 2 * m or c.shape[0] % (3 * n1):
+                    raise InputError(f"model file: structured pose block {c.shape} for {m} triangles and "
+                                     f"{self.n_pose_shape_terms} shape terms")
+                nc3 = c.shape[0] // n1
+                self._coefs_t.append(np.ascontiguousarray(
+                    c.reshape(nc3, n1, 2 * m).transpose(1, 0, 2).reshape(n1, nc3 * 2 * m)))
+                continue
             if c.shape[1] != 6 * m:
                 raise InputError(f"model file: pose regression block of {c.shape[1]} columns for {m} triangles")
             self._coefs_t.append(np.ascontiguousarray(
@@ -412,6 +431,11 @@ class ScapeModel:
         self._feat_qq = np.array([q for nb in self.neighbors for q in nb], dtype=np.int64)
         ends = np.cumsum([9 * len(nb) for nb in self.neighbors])
         self._feat_cuts = [(int(e - 9 * len(nb)), int(e)) for e, nb in zip(ends, self.neighbors)]
+        rows_per_feature = (1 + self.n_pose_shape_terms) / 3 if self.pose_model == "structured" else 1
+        for (c0, c1), c in zip(self._feat_cuts, self._coefs):
+            if c.shape[1] and c.shape[0] != round((c1 - c0) * rows_per_feature):
+                raise InputError(f"model file: pose regression block of {c.shape[0]} rows for {c1 - c0} "
+                                 f"features and {self.n_pose_shape_terms} shape terms")
         self._eye3 = np.eye(3)
         # placement: mean of the solved vertices _place_idx (vertex 0, fixed at 0, is not solved)
         w = np.bincount(self._place_idx, minlength=self.n_vertices).astype(np.float32)
@@ -445,11 +469,14 @@ class ScapeModel:
             f = feats.astype(f32)
             # pose offsets o, (B, edge, coord, Fa): triangle index innermost (long vector loops)
             off = np.empty((n, 2, 3, na), f32)
-            for (a0, a1), (c0, c1), c in zip(self._active_slices, self._feat_cuts, self._coefs_t):
-                if a1 > a0:
-                    off[:, :, :, a0:a1] = (f[:, c0:c1] @ c).reshape(n, 2, 3, a1 - a0)
-            if d is not None:  # D o = o + d o
-                off += np.einsum("bijt,bejt->beit", d.reshape(n, 3, 3, na), off)
+            if self.pose_model == "structured":  # o is added after D: no D o
+                self._structured_offsets(f, self._shape_z(betas), off)
+            else:
+                for (a0, a1), (c0, c1), c in zip(self._active_slices, self._feat_cuts, self._coefs_t):
+                    if a1 > a0:
+                        off[:, :, :, a0:a1] = (f[:, c0:c1] @ c).reshape(n, 2, 3, a1 - a0)
+                if d is not None:  # D o = o + d o
+                    off += np.einsum("bijt,bejt->beit", d.reshape(n, 3, 3, na), off)
             e = np.empty_like(off)  # R_p D o
             for p, (a0, a1) in enumerate(self._active_slices):
                 if a1 > a0:
@@ -459,6 +486,29 @@ class ScapeModel:
             buf = buf[:nr]
             return self._gt_all[:, :nr] @ buf.reshape(nr, 3 * n)
         return self._gt_all @ buf.reshape(-1, 3 * n)
+
+    def _structured_offsets(self, f, z, off):
+        """Offsets ``o = sum_c F_c u_c(z)`` of a structured model into ``off`` (B, edge, coord, Fa)
+        float32; ``f`` (B, sum n_p) float32 features, ``z`` (B, L) float32."""
+        n = len(f)
+        b1 = np.empty((n, 1 + z.shape[1]), np.float32)
+        b1[:, 0] = 1.0
+        b1[:, 1:] = z
+        if n > 1 and bool((b1 == b1[:1]).all()):  # one shape: u once, broadcast over the batch
+            b1 = b1[:1]
+        for (a0, a1), (c0, c1), w in zip(self._active_slices, self._feat_cuts, self._coefs_t):
+            m, nc = a1 - a0, (c1 - c0) // 9
+            if m == 0 or nc == 0:
+                off[:, :, :, a0:a1] = 0.0
+                continue
+            u = (b1 @ w).reshape(len(b1), 3 * nc, 2 * m)  # rows (c, j), columns (edge, face)
+            fm = f[:, c0:c1].reshape(n, nc, 3, 3).transpose(0, 2, 1, 3).reshape(n, 3, 3 * nc)  # [i, (c, j)]
+            off[:, :, :, a0:a1] = np.matmul(fm, u).reshape(n, 3, 2, m).transpose(0, 2, 1, 3)
+
+    def _shape_z(self, betas):
+        """The shape coefficients of the structured pose offsets, ``(B, k) -> (B, L)`` float32
+        (L = 0: offsets that do not depend on the shape)."""
+        return betas[:, : self.n_pose_shape_terms].astype(np.float32) * self._zscale
 
     def _shape_terms(self, betas):
         """The beta-only factors of `_fast_rhs`: the shape rows ``[1, beta] S`` (B, rows * 3) and
@@ -479,7 +529,8 @@ class ScapeModel:
         b1[:, 0] = 1.0
         b1[:, 1:] = bb
         y = b1 @ self._shape_rhs
-        d = bb.astype(f32) @ self._basis_active if len(self._active) and np.any(bb) else None
+        need_d = len(self._active) and np.any(bb) and self.pose_model != "structured"
+        d = bb.astype(f32) @ self._basis_active if need_d else None
         if same:  # read-only broadcast views
             y = np.broadcast_to(y, (n, y.shape[1]))
             d = None if d is None else np.broadcast_to(d, (n, d.shape[1]))
@@ -499,13 +550,21 @@ class ScapeModel:
         n = len(betas)
         if feats is None:
             feats = scape.pose_features(rotations, self.neighbors)
-        eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._pslices)  # Q dx
+        if self.pose_model == "structured":  # D dx, plus the offsets after D
+            eq = np.broadcast_to(self._rest_cm, (n,) + self._rest_cm.shape).copy()
+            offsets = scape.predict_structured_offsets(feats, self._coefs, self._shape_z(betas), self.n_faces,
+                                                       self._pslices)
+        else:
+            eq = scape.predict_pose_edges(feats, self._coefs, self._rest_cm, self._pslices)  # Q dx
+            offsets = None
         if np.any(betas):
             d = (betas.astype(np.float32) @ self._basis).reshape(n, 3, 3, self.n_faces, 1)
             de = np.empty_like(eq)
             for i in range(3):  # (D Q dx)_i = (delta_ij + d_ij) (Q dx)_j
                 de[:, i] = eq[:, i] + d[:, i, 0] * eq[:, 0] + d[:, i, 1] * eq[:, 1] + d[:, i, 2] * eq[:, 2]
             eq = de
+        if offsets is not None:
+            eq = eq + offsets.astype(eq.dtype)
         e = np.empty_like(eq)
         rot = rotations.astype(np.float32)
         eq2 = eq.reshape(n, 3, -1)

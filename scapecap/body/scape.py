@@ -311,6 +311,77 @@ def predict_pose_edges(features, coefs, rest_edges_cm, part_slices):
     return out
 
 
+def fit_structured_pose_regression(features, offsets, face_parts, z, ridge=1e-5):
+    """Learn shape-dependent pose offsets with the structure of linear blend skinning.
+
+    In part p's frame a skinned edge is the body's rest edge plus ``sum_c F_c u_c``, with
+    ``F_c = R_p^T R_c - I`` the relative rotation of each influencing part c (the features of
+    `pose_features`) and ``u_c`` a 3-vector made of the body's vertex positions relative to its
+    joints (weighted by the skinning weights): affine in the body's shape. So per triangle t and
+    edge e the offset is modelled as ``o_te = sum_c F_c (U_tc0e + sum_l z_l U_tcle)``, with z the
+    first L shape coefficients in prior standard deviations (L = 0: the template's shape only).
+    All triangles of a part share the design, which makes the fit one small least-squares
+    problem per part with a right-hand side per edge.
+
+    Parameters
+    ----------
+    features : list of P arrays (K, 9 n_p), the entries of each ``F_c`` row-major, c-major.
+    offsets : (K, F, 3, 2) float, ``R_p^T dy - dx_body`` of each training mesh (meters).
+    face_parts : (F,) int, part of each triangle; -1 leaves a triangle out.
+    z : (K, L) float, the shape coefficients of each training mesh's body.
+    ridge : float, Tikhonov weight relative to the mean squared design entry.
+
+    Returns
+    -------
+    coefs : list of P arrays (3 n_p (1 + L), 2 n_faces_p): rows (c, j, l), columns (edge, face)
+        for the faces of part p in increasing index order.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    k = len(z)
+    b1 = np.concatenate([np.ones((k, 1)), z], axis=1)  # (K, 1+L)
+    y = np.asarray(offsets)
+    coefs = []
+    for p, f in enumerate(features):
+        idx = np.nonzero(np.asarray(face_parts) == p)[0]
+        nc = f.shape[1] // 9
+        if nc == 0:
+            coefs.append(np.zeros((0, 2 * len(idx))))
+            continue
+        x = np.einsum("scij,sl->sicjl", f.reshape(k, nc, 3, 3), b1).reshape(3 * k, -1)
+        yp = y[:, idx].transpose(0, 2, 3, 1).reshape(3 * k, -1)  # rows (s, i), columns (e, t)
+        a = x.T @ x
+        lam = ridge * max(float(np.mean(np.diag(a))), 1e-300)
+        coefs.append(np.linalg.solve(a + lam * np.eye(len(a)), x.T @ yp))
+    return coefs
+
+
+def predict_structured_offsets(features, coefs, z, n_faces, part_slices):
+    """Pose offsets ``o = sum_c F_c u_c(z)`` (coordinate-major) of `fit_structured_pose_regression`.
+
+    Parameters
+    ----------
+    features : list of P arrays (B, 9 n_p); coefs : list of P arrays from the fit
+    z : (B, L) float; n_faces : int F; part_slices : list of P (start, stop), the faces of each
+        part that have coefficients.
+
+    Returns
+    -------
+    offsets : (B, 3, F, 2), zero on the faces without coefficients.
+    """
+    z = np.asarray(z)
+    b = len(z)
+    b1 = np.concatenate([np.ones((b, 1), z.dtype), z], axis=1)
+    out = np.zeros((b, 3, n_faces, 2), dtype=np.result_type(features[0], coefs[0]) if coefs else np.float64)
+    for f, c, (s, e) in zip(features, coefs, part_slices):
+        nc = f.shape[1] // 9
+        if nc == 0 or e == s:
+            continue
+        u = np.einsum("bl,cjlx->bcjx", b1, c.reshape(nc, 3, b1.shape[1], -1))  # (B, nc, 3, 2n)
+        o = np.einsum("bcij,bcjx->bix", f.reshape(b, nc, 3, 3), u)  # (B, 3, 2n), x = (edge, face)
+        out[:, :, s:e, :] = o.reshape(b, 3, 2, e - s).transpose(0, 1, 3, 2)
+    return out
+
+
 # --------------------------------------------------------------------------- shape space
 def shape_pca(deformations, reference=None, variance=0.95, n_components=None):
     """PCA of per-body shape deformations D about a reference (paper: D = U beta + mu).

@@ -30,7 +30,7 @@ def _stage(progress, name, lo, hi):
     return lambda done, total: progress(name, lo + (hi - lo) * done / max(total, 1))
 
 
-def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0):
+def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0, pose_body_poses=None):
     """The default training set.
 
     Parameters
@@ -40,6 +40,9 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0)
     n_shapes : int, adult bodies of the shape set.
     pose_bodies : int, the first bodies of the shape set also posed in the training poses (their
         pose deformations pooled with the template's, see `learn.learn_arrays`).
+    pose_body_poses : int or None, how many of the K training poses each of them is shown in
+        (None: all). Body i gets the poses j with ``j % s == i % s``, ``s = K // pose_body_poses``,
+        so that together they cover every pose while memory grows with their total only.
     progress : callable(stage, fraction) or None
 
     Returns
@@ -48,12 +51,17 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0)
     """
     ps = trainset.pose_set(seed, n_poses, progress=_stage(progress, "pose set", 0.0, 0.3))
     ss = trainset.shape_set(n_shapes, seed, progress=_stage(progress, "shape set", 0.3, 1.0))
-    sets = [ps] + [trainset._posed_set([b] * len(ps), ps.poses, ps.translations) for b in ss.params[:pose_bodies]]
+    k = len(ps)
+    stride = 1 if pose_body_poses is None else max(1, k // max(1, int(pose_body_poses)))
+    chosen = [np.flatnonzero(np.arange(k) % stride == i % stride) for i in range(pose_bodies)]
+    sets = [ps] + [trainset._posed_set([b] * len(c), ps.poses[c], ps.translations[c])
+                   for b, c in zip(ss.params[:pose_bodies], chosen)]
     pm = np.concatenate([m.vertices for m in sets])
     pj = np.concatenate([_joints(m) for m in sets])
     rot = np.concatenate([skeleton.forward_kinematics(m.poses, m.joints_rest, m.translations)[0] for m in sets])
     rest = np.asarray(ss.vertices[:pose_bodies], dtype=np.float64) if pose_bodies else None
-    index = np.repeat(np.arange(len(sets)) - 1, len(ps)) if pose_bodies else None  # -1: the template
+    index = (np.repeat(np.arange(len(sets)) - 1, [len(m.poses) for m in sets])  # -1: the template
+             if pose_bodies else None)
     faces = assets.base_mesh().body_faces
     vparts = skeleton.vertex_parts()
     neighbors = influence_neighbors(skeleton.PART_PARENTS, faces, vparts,

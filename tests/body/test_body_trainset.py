@@ -95,3 +95,9 @@ def test_training_set_with_pose_bodies():
     head = np.flatnonzero(np.asarray(S.vertex_parts()) == S.PART_NAMES.index("head"))[:50]
     a, b = ts.pose_meshes[k][head], ts.pose_bodies[0][head]
     np.testing.assert_allclose(np.linalg.norm(a - a[0], axis=1), np.linalg.norm(b - b[0], axis=1), atol=2e-3)
+    # pose_body_poses: each body in a share of the poses, together covering them all
+    half = scape_data.training_set(n_poses=0, n_shapes=3, pose_bodies=2, pose_body_poses=k // 2)
+    idx = half.pose_body_index
+    assert np.sum(idx == -1) == k and np.sum(idx == 0) + np.sum(idx == 1) == k
+    np.testing.assert_allclose(half.pose_rotations[idx == 0], plain.pose_rotations[0::2], atol=1e-12)
+    np.testing.assert_allclose(half.pose_rotations[idx == 1], plain.pose_rotations[1::2], atol=1e-12)

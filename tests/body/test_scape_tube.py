@@ -214,3 +214,67 @@ def test_pose_deformations_pooled_over_bodies(data):
                                             axis=1).mean() for q in qs])
     assert err["pooled"] < 0.8 * err["base"]
     assert pooled.metadata["pose_bodies"] == 1 and "pose_bodies" not in base.metadata
+
+
+def test_structured_pose_offsets_depend_on_the_shape(data):
+    """Structured pose offsets (``pose_model="structured"``): bodies unlike the template, posed in
+    the training poses, teach how posing changes with the body; an unseen body is then posed
+    much closer to its skinned truth than by the paper's linear Q pooled over the same meshes,
+    and the fast synthesis matches the reference pipeline."""
+    from scapecap.body.learn import project_shapes
+
+    args = (data["template"], data["faces"], data["vertex_parts"], data["parents"], ["a", "b", "c"])
+    k = len(data["poses"])
+    bodies = [(1.1, 1.4, 1.3, 1.4), (0.9, 0.8, 0.85, 0.8), (1.05, 0.9, 1.35, 1.1), (0.95, 1.3, 0.8, 1.2)]
+    meshes, joints, rots, rests = [data["pose_meshes"]], [data["pose_joints"]], [data["pose_rotations"]], []
+    for params in bodies:
+        bv, bj = tube.tube_shape(data["template"], data["joints"], params)
+        pm, pj, pr = zip(*[tube.tube_pose(bv, bj, q, data["parents"]) for q in data["poses"]])
+        meshes.append(pm), joints.append(pj), rots.append(pr), rests.append(bv)
+    common = dict(shape_meshes=data["shape_meshes"], shape_joints=data["shape_joints"],
+                  pose_rotations=np.concatenate(rots), pose_joints=np.concatenate(joints),
+                  pose_bodies=np.stack(rests), n_components=4,
+                  pose_body_index=np.concatenate([np.full(k, -1)] + [np.full(k, i) for i in range(len(bodies))]))
+    pooled = ScapeModel.from_arrays(learn.learn_arrays(*args, np.concatenate(meshes), **common))
+    shaped = ScapeModel.from_arrays(learn.learn_arrays(*args, np.concatenate(meshes), pose_model="structured",
+                                                       **common))
+    assert shaped.pose_model == "structured" and shaped.n_pose_shape_terms == 4  # default: all components
+    assert pooled.pose_model == "linear" and pooled.n_pose_shape_terms == 0
+    assert shaped.metadata["pose_shape_terms"] == 4 and "pose_shape_terms" not in pooled.metadata
+    hv, hj = tube.tube_shape(data["template"], data["joints"], (1.0, 1.2, 1.1, 1.25))  # unseen
+    qs = np.random.default_rng(2).uniform(-0.9, 0.9, (6, 9))
+    err = {}
+    for name, m in (("pooled", pooled), ("shaped", shaped)):
+        b = project_shapes(m, hv[None])[0]
+        err[name] = np.mean([np.linalg.norm(m.mesh(b, q, np.zeros(3)) - tube.tube_pose(hv, hj, q, data["parents"])[0],
+                                            axis=1).mean() for q in qs])
+    assert err["shaped"] < 0.3 * err["pooled"], err  # measured 0.53 -> 0.02 mm
+    bb = np.repeat(project_shapes(shaped, hv[None]), 2, axis=0)
+    rot, _ = shaped.kinematics.forward_kinematics(qs[:2], shaped.rest_joints(bb)[:, : shaped.n_parts])
+    fast = shaped._mesh_from_rotations(bb, rot)
+    ref = shaped._mesh_from_rotations_reference(bb, rot)
+    np.testing.assert_allclose(fast - fast[:, :1], ref - ref[:, :1], atol=1e-5)
+    with pytest.raises(ValueError, match="pose_shape_terms needs"):
+        learn.learn_arrays(*args, np.concatenate(meshes), pose_shape_terms=2, **common)  # linear
+
+
+def test_structured_pose_offsets_of_the_template_alone(model, data):
+    """With no other bodies the structured offsets depend on the pose only, reproduce held-out
+    poses of the template at least as well as the paper's Q, and survive a save/load."""
+    arr = learn.learn_arrays(
+        data["template"], data["faces"], data["vertex_parts"], data["parents"], ["a", "b", "c"],
+        data["pose_meshes"], data["shape_meshes"], data["shape_joints"],
+        pose_rotations=data["pose_rotations"], pose_joints=data["pose_joints"], pose_model="structured",
+    )
+    m = ScapeModel.from_arrays(arr)
+    assert m.n_pose_shape_terms == 0 and "pose_shape_scale" not in arr
+    rng = np.random.default_rng(4)
+    qs = rng.uniform(-0.9, 0.9, (6, 9))
+    z = np.zeros(m.n_betas)
+    err = [np.mean([np.linalg.norm(mm.mesh(z, q, np.zeros(3)) - tube.tube_pose(data["template"], data["joints"], q,
+                                                                            data["parents"])[0], axis=1).mean()
+                    for q in qs]) for mm in (m, model)]
+    assert err[0] <= 1.05 * err[1], err  # measured 5.7 and 6.2 micrometres
+    bad = dict(arr, pose_shape_scale=np.ones(2, np.float32))
+    with pytest.raises(InputError, match="shape terms"):
+        ScapeModel.from_arrays(bad)
