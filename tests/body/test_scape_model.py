@@ -70,6 +70,17 @@ def test_heldout_bodies(model):
     assert np.all(np.abs(betas / model.beta_std) < 6)
 
 
+def test_heldout_bodies_in_heldout_poses(model):
+    """The structured pose offsets pose unseen bodies close to their skinned truth (measured
+    4.8 mm with the shipped model; 7.5 mm with the paper's Q learned on the template alone)."""
+    _assets()
+    from scapecap.body import scape_bench as bench, scape_data
+
+    assert model.pose_model == "structured" and model.n_pose_shape_terms == model.n_betas
+    rest, q, t, posed = scape_data.heldout_posed_bodies(n=6)
+    assert bench.posed_body_error(model, rest, q, t, posed) < 6e-3
+
+
 def test_translation_moves_mesh(model):
     rng = np.random.default_rng(0)
     b = rng.normal(size=model.n_betas) * model.beta_std
