@@ -77,9 +77,10 @@ def learn_arrays(
         joint angles); ``None`` estimates them by Procrustes alignment of each part.
     pose_joints : (K, J, 3) float or None, joint centres of the pose meshes (joint regressor).
     pose_bodies : (M, V, 3) float or None, rest meshes of other bodies some pose meshes show;
-        ``pose_body_index`` (K,) int says which (-1: the template). Their pose deformations are
-        learned in the template's frame, ``Q dx = D^-1 R^T dy`` with D the body's eq.-3
-        deformation, and pooled with the template's; the active triangles, the placement and
+        ``pose_body_index`` (K,) int says which (-1: the template). For "linear" their pose
+        deformations are learned in the template's frame, ``Q dx = D^-1 R^T dy`` with D the
+        body's eq.-3 deformation, and pooled with the template's; for "structured" their
+        offsets ``R^T dy - dx_body`` teach the shape terms; the active triangles, the placement and
         the joint regressor use the template's pose meshes only. None: the template alone.
     pose_body_betas : (M, k) float or None, the pose bodies' shape coefficients; None projects
         their deformations on the shape basis.
@@ -132,7 +133,7 @@ def learn_arrays(
         pose_rotations = scape.procrustes_rotations(template, pose_meshes, vertex_parts, n_parts)
     pose_rotations = np.asarray(pose_rotations, dtype=np.float64)
 
-    # -- eq. 2: Q per triangle and pose, with smoothness --------------------------------------
+    # -- eq. 2: Q per triangle and pose, with smoothness (structured: the offsets directly) ----
     progress("pose deformations", 0.1)
     qsolver = scape.DeformationSolver(rest, pairs, smooth_weight=smooth_weight)
     dy = scape.triangle_edges(pose_meshes, faces)  # (K,F,3,2)
@@ -213,7 +214,8 @@ def learn_arrays(
         pose_body_betas = np.linalg.lstsq(basis.T, x.T, rcond=None)[0].T
     del dk
 
-    # -- Q_alpha(R): linear regression on the adjacent joints' relative rotations -------------
+    # -- Q_alpha(R), or the structured offsets: regression on the influencing parts' relative
+    # rotations (and, structured, their products with the shape coefficients) ----------------
     progress("pose regression", 0.75)
     if neighbors is None:
         neighbors = scape.part_neighbors(parents)
@@ -264,7 +266,7 @@ def learn_arrays(
     )
     # float16 storage of the pose coefficients: relative error 5e-4 of values that move edges
     # by millimetres, i.e. well below a micrometre
-    if n_terms:  # Q's shape coefficients z = beta[:L] * pose_shape_scale
+    if n_terms:  # the structured offsets' shape coefficients z = beta[:L] * pose_shape_scale
         arrays["pose_shape_scale"] = (1.0 / std[:n_terms]).astype(np.float32)
     if structured:
         arrays["pose_model"] = np.array("structured")
