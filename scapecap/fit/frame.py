@@ -169,6 +169,14 @@ class FitConfig:
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
         that stage. ``scan_lengths`` adds the limb-length moves (:func:`length_candidates`:
         longer or shorter upper arms and thighs, the hands and feet kept in place).
+        ``scan_arms`` first tries each arm in the poses of a coarse grid over the shoulder and
+        the elbow (:func:`arm_scan`), in the first round only and on top of the budget (36
+        evaluations an arm): the move for a forearm the tracker left hidden in the torso's
+        silhouette while the observed one sticks out. On two synthesized takes where the tracker
+        had a forearm wrong (a walk, the poses take; seed 0) the surface distance went from 14.1
+        to 11.5 and from 13.5 to 12.2 mm, the joint error from 46 to 35 and from 50 to 37 mm; on
+        two walks without it, 8.4 -> 8.4 and 7.1 -> 7.2 mm. Out of the next stage's budget, and in
+        every round, it cost those walks 7-12 % in final cost.
     rounds : searches per frame (:func:`fit_frame`), each from the best pose and translation so
         far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
@@ -211,6 +219,7 @@ class FitConfig:
     scan_points: int = 9
     scan_before: str = "all"
     scan_lengths: bool = True
+    scan_arms: bool = True
     rounds: int = 3
 
 
@@ -523,6 +532,33 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
     return out
 
 
+#: grid of :func:`arm_candidates`, radians (A-pose = 0: shoulder flex forward, abd sideways up)
+ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 0.8), "elbow_flex": (-0.2, 0.6, 1.4)}
+
+
+def arm_candidates(model, space: BodySpace, x: np.ndarray, grid=None) -> list:
+    """For each arm, states with its shoulder flexion and abduction and its elbow flexion set to
+    every point of a coarse grid (``ARM_GRID``, clipped to the joint limits), the other angles
+    as in x: a global move of the whole arm, for a limb the local search cannot bring back.
+
+    Returns a list of (K, D) arrays, one per arm found in the model's DOF names.
+    """
+    grid = ARM_GRID if grid is None else grid
+    names = list(space.names)
+    out = []
+    for side in ("l", "r"):
+        keys = [f"{side}_{k}" for k in grid]
+        if not all(k in names for k in keys):
+            continue
+        idx = [names.index(k) for k in keys]
+        mesh = np.meshgrid(*[np.asarray(v, dtype=np.float64) for v in grid.values()], indexing="ij")
+        vals = np.stack([m.ravel() for m in mesh], axis=1)  # (K, 3)
+        xs = np.repeat(np.asarray(x, dtype=np.float64)[None], len(vals), axis=0)
+        xs[:, idx] = np.clip(vals, space.lower[idx], space.upper[idx])
+        out.append(xs)
+    return out
+
+
 def limb_length_directions(model) -> dict:
     """{'arms': (B,), 'legs': (B,)} unit directions in whitened shape space that lengthen the
     upper arms (shoulder to elbow) and the thighs (hip to knee) fastest at a fixed body height
@@ -625,6 +661,33 @@ def chain_scans(cost_fn, model, space: BodySpace, x: np.ndarray, cost: float, sw
     return x, cost, evals, hist
 
 
+def arm_scan(cost_fn, check_fn, model, space: BodySpace, x: np.ndarray, cost: float, progress=None
+             ) -> tuple[np.ndarray, float, int, list]:
+    """For each arm the best of :func:`arm_candidates` under the batch ``cost_fn``, kept where it
+    lowers ``cost`` and ``check_fn`` (a finer level) agrees that it beats the current state (the
+    coarse level alone takes an arm folded against the torso for a better one too often).
+
+    Returns (x (D,), cost under cost_fn, evaluations of both functions, history [(evaluations,
+    best cost)]).
+    """
+    x, cost = np.array(x, dtype=np.float64), float(cost)
+    evals, hist = 0, []
+    for cand in arm_candidates(model, space, x):
+        e0 = evals
+        c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
+        evals += len(cand)
+        i = int(np.argmin(c))
+        if c[i] < cost:
+            pair = np.asarray(check_fn(np.stack([x, cand[i]])), dtype=np.float64).reshape(2)
+            evals += 2
+            if pair[1] < pair[0]:
+                x, cost = cand[i].copy(), float(c[i])
+        if progress is not None:
+            progress(evals - e0)
+        hist.append((evals, cost))
+    return x, cost, evals, hist
+
+
 def batch_cost(model, likelihood, space: BodySpace, chunk: int = 64, beta_map=None) -> Callable[[np.ndarray], np.ndarray]:
     """``(N, D) -> (N,)``: meshes of the states (in chunks), then their likelihood costs.
 
@@ -681,7 +744,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     pose, trans = init_pose, init_translation
     space = body_space(model)
     for k in range(max(1, int(config.rounds))):
-        res = fit_round(model, likelihoods, pose, trans, rng, config, beta=beta, frame=frame, stages=stages,
+        cfg = config if k == 0 else replace(config, scan_arms=False)  # the arm grid in the first round
+        res = fit_round(model, likelihoods, pose, trans, rng, cfg, beta=beta, frame=frame, stages=stages,
                         progress=progress)
         r = res.record
         if k == 0:
@@ -793,12 +857,18 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     if config.scans > 0 and config.scan_before in names and names.index(config.scan_before) > 0:
         k = names.index(config.scan_before)
         r0 = search(x0, stages[:k])
-        x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, r0.best, r0.cost, config.scans,
+        xs, cs = r0.best, r0.cost
+        if config.scan_arms:  # on top of the budget (out of the next stage it cost more than it won)
+            xs, cs, na, hist = arm_scan(cost_fns[r0.level], cost_fns[min(r0.level + 1, 2)], model, space, xs, cs,
+                                        progress)
+            history.extend([extra + e, c, r0.level] for e, c in hist)
+            extra += na
+        x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, xs, cs, config.scans,
                                      config.scan_width, config.scan_points, config.scan_lengths and not fixed,
                                      progress)
         history.extend([extra + e, c, r0.level] for e, c in hist)
         extra += n
-        # the scans' evaluations come out of the next stage
+        # the chain scans' evaluations come out of the next stage
         left = max(1, stages[k].iterations - n // max(stages[k].particles, 1))
         stages = [replace(stages[k], iterations=left)] + list(stages[k + 1:])
     res = search(x0, stages)

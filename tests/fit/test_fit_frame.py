@@ -229,3 +229,39 @@ def test_default_stages_put_the_pose_before_the_shape():
     assert abs(sum(st.evaluations for st in stages) + refine - 1500) < 20
     old = [st.name for st in default_stages(s, FitConfig(evaluations=1500, pose_first=False))[0]]
     assert old == ["shape+torso", "limbs", "all", "fine"]
+
+
+def test_arm_scan_brings_back_a_forearm_left_in_the_wrong_place(scape, scape_frame):
+    """A state with the right arm swung forward and bent (as a tracker can leave a forearm hidden
+    in the torso's silhouette): the arm grid (`arm_scan`) puts it back near the observed one,
+    lowering the cost at both levels; the chain scans alone do not get there."""
+    from scapecap.fit.frame import ARM_GRID, arm_candidates, arm_scan, batch_cost, chain_scans, lowres_beta_map
+
+    space, x, liks = scape_frame
+    names = list(space.names)
+    cands = arm_candidates(scape, space, x)
+    assert len(cands) == 2 and all(c.shape == (int(np.prod([len(v) for v in ARM_GRID.values()])), space.dim)
+                                   for c in cands)
+    moved = [names.index(f"r_{k}") for k in ARM_GRID]
+    other = np.setdiff1d(np.arange(space.dim), moved)
+    np.testing.assert_array_equal(cands[1][:, other], np.repeat(x[None, other], len(cands[1]), 0))
+    assert np.all(cands[1][:, moved] >= space.lower[moved]) and np.all(cands[1][:, moved] <= space.upper[moved])
+    wrong = x.copy()
+    wrong[names.index("r_shoulder_flex")] += 1.3
+    wrong[names.index("r_elbow_flex")] = 1.6
+    cost = batch_cost(scape.lowres, liks[1], space, beta_map=lowres_beta_map(scape))
+    c0 = float(cost(wrong[None])[0])
+    jn = list(scape.joint_names).index("r_wrist")
+
+    def wrist_error(state):
+        return np.linalg.norm(scape.joints(*space.split(state))[jn] - scape.joints(*space.split(x))[jn])
+
+    fine = batch_cost(scape, liks[2], space)
+    xa, ca, na, hist = arm_scan(cost, fine, scape, space, wrong, c0)
+    xc, cc, _, _ = chain_scans(cost, scape, space, wrong, c0, lengths=False)
+    assert ca < c0 and ca < cc and len(hist) == 2 and na >= sum(len(c) for c in cands)
+    assert wrist_error(xa) < 0.5 * wrist_error(wrong) and wrist_error(xa) < wrist_error(xc)
+    assert fine(xa[None])[0] < fine(wrong[None])[0]
+    # a state that is already right stays as it is
+    xr, cr, _, _ = arm_scan(cost, fine, scape, space, x, float(cost(x[None])[0]))
+    np.testing.assert_array_equal(xr, x)
