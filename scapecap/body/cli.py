@@ -115,8 +115,8 @@ def _user_training_set(folder, template_path):
               help="Bodies of the generated shape set also posed in the training poses, so that the pose "
                    "deformations learn how posing changes with the body (0: the template's poses only).")
 @click.option("--pose-body-poses", type=click.IntRange(1), default=12, show_default=True,
-              help="Training poses each of the --pose-bodies is shown in (spread so that together they "
-                   "cover every pose).")
+              help="About how many of the training poses each of the --pose-bodies is shown in (at least "
+                   "that many, spread so that together they cover every pose).")
 @click.option("--pose-model", type=click.Choice(["structured", "linear"]), default="structured",
               show_default=True,
               help="Pose deformations: offsets with the structure of skinning that depend on the shape, "

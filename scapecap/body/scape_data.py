@@ -38,10 +38,10 @@ def training_set(seed=0, n_poses=24, n_shapes=300, progress=None, pose_bodies=0,
     seed : int
     n_poses : int, random poses added to the scripted ones of `trainset.train_poses`.
     n_shapes : int, adult bodies of the shape set.
-    pose_bodies : int, the first bodies of the shape set also posed in the training poses (their
-        pose deformations pooled with the template's, see `learn.learn_arrays`).
-    pose_body_poses : int or None, how many of the K training poses each of them is shown in
-        (None: all). Body i gets the poses j with ``j % s == i % s``, ``s = K // pose_body_poses``,
+    pose_bodies : int, the first bodies of the shape set also posed in the training poses (what
+        the learning does with them: `learn.learn_arrays`).
+    pose_body_poses : int or None, about how many of the K training poses each of them is shown
+        in (at least that many; None: all). Body i gets the poses j with ``j % s == i % s``, ``s = K // pose_body_poses``,
         so that together they cover every pose while memory grows with their total only.
     progress : callable(stage, fraction) or None
 
