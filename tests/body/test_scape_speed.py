@@ -90,8 +90,9 @@ def test_fast_synthesis_matches_reference_default_model():
         assert np.abs(got - ref).max() < 1e-5  # meters
         one = m.mesh(b[4], q[4], t[4])
         assert np.abs(one - ref[4]).max() < 1e-5
-        # chunking does not change the result
-        np.testing.assert_allclose(m._synthesize(b, q, t, chunk=3), got, atol=1e-6)
+        # chunking does not change the result beyond float32 rounding: BLAS may sum in another
+        # order for another batch size (seen: 1.7e-6 m at 2.8 m from the origin on an AMD EPYC)
+        np.testing.assert_allclose(m._synthesize(b, q, t, chunk=3), got, atol=1e-5)
 
 
 @pytest.mark.skipif(not DEFAULT_PATH.is_file(), reason="default model not built (make model)")
