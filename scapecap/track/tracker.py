@@ -9,9 +9,20 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
    thin-axis pair) in the neutral pose (arms hanging), then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and the three at right angles to it, then of all angles
-   from the best two of those, then a search from the winner's front/back twin
+   from the best two of those, each followed by :meth:`Tracker.swap_limbs` (a local search that
+   also starts from the legs or arms swapped: a broad search can find the stride the wrong way
+   round, and the twin search below then turns the body to explain it), then a search from the
+   winner's front/back twin
    (:func:`mirror_state`) and from the winner turned by each of ``heading_probes``; the lowest
-   cost wins. (On 3 synthesized walks -- 1280x720, the bench's, the example's -- the probes
+   cost wins. (The limb swaps: on a synthesized walk, ``synth --seed 41``, tracker seed 0, the
+   broad search near the right heading ended at cost 0.40 with the stride reversed, the twin
+   search from there drifted 1.4 rad to a body turned sideways at 0.36, and the track kept it
+   (1.51 rad off, fit 45.1 mm surface distance); with the swaps that search reaches 0.30 and the
+   track is 0.03 rad off (fit 9.9 mm). Over two walks and the ``poses`` take at tracker seeds
+   0 / 1 and two more walks at seed 0, the fits measured 45.1 / 11.2, 18.7 / 12.1, 9.6, 7.2 mm
+   before and 9.9 / 11.6, 11.5 / 11.3, 10.1, 8.4 mm after: the gain is where the old search
+   failed, elsewhere the tracks differ by chance. An initialization costs 29 % more
+   evaluations: 71,462 against 55,232.) (On 3 synthesized walks -- 1280x720, the bench's, the example's -- the probes
    lowered the first frame's cost from 0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut
    the first one's heading error from 0.33 rad to 0.13, for 4-8 s more per initialization; the
    fit from those tracks: 7.6 / 8.0 / 6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds);
@@ -128,6 +139,7 @@ class TrackSettings:
     scale : working image scale (None: cameras scaled to ``WORK_WIDTH_PX`` wide).
     headings : orientations tried by the heading search.
     heading_probes : heading offsets (radians) searched from the initialization's winner.
+    init_limb_swaps : after each of the initialization's two broad searches, :meth:`Tracker.swap_limbs`.
     jump_factor, lost_floor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
     edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
@@ -147,6 +159,7 @@ class TrackSettings:
     scale: float | None = None
     headings: int = 12
     heading_probes: tuple = (-0.3, 0.3)
+    init_limb_swaps: bool = True
     jump_factor: float = 1.5
     lost_floor: float = 0.3
     hull_distance_m: float = 0.3
@@ -376,14 +389,17 @@ class Tracker:
         full = self.sigmas(s.init_noise, 0.05)
         full[ROOT_TWIST] = 0.2
         best = None
+        local = self.sigmas(s.noise, s.translation_sigma_m)
         for k, (cst0, st) in enumerate(found[:2]):
             st2, cst, ev = self._run(st, full, s.init_particles, s.init_layers, rng)
             evals += ev
+            if s.init_limb_swaps:
+                st2, cst, ev = self.swap_limbs(st2, cst, rng)
+                evals += ev
             if best is None or cst < best[1]:
                 best = (st2, cst)
         # the front/back twin of the winner, limbs already placed; then the winner turned a little
         # either way (heading probes: the silhouettes of a walk pin the heading only weakly)
-        local = self.sigmas(s.noise, s.translation_sigma_m)
         st2, cst, ev = self._run(mirror_state(best[0]), local, s.init_particles, s.layers, rng)
         evals += ev
         if cst < best[1]:
@@ -396,6 +412,17 @@ class Tracker:
             if cst < best[1]:
                 best = (st2, cst)
         return best[0], best[1], evals
+
+    def swap_limbs(self, state, cost, rng):
+        """A local search (``init_particles`` x ``layers``) whose first particle set also holds
+        :func:`limb_hypotheses` of ``state`` (the legs or arms swapped, each limb reset or
+        mirrored): the way out of a stride the broad search found the wrong way round, which
+        otherwise sends the initialization to a body turned to explain it. Returns (state, cost,
+        evaluations); the state given is kept unless the search found a lower cost."""
+        s = self.settings
+        local = self.sigmas(s.noise, s.translation_sigma_m)
+        st, cst, ev = self._run(state, local, s.init_particles, s.layers, rng, extra=limb_hypotheses(state))
+        return (st, cst, ev) if cst < cost else (np.array(state, dtype=np.float64), float(cost), ev)
 
     # ------------------------------------------------------------------ per frame
     def step(self, frame: str, masks, frames, rng: np.random.Generator, init_state=None) -> FrameResult:

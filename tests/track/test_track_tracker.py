@@ -164,3 +164,30 @@ def test_a_third_restart_only_lowers_the_initialization_cost(setup):
     (s2, c2, e2), (s3, c3, e3) = [_initialize(setup, replace(quick, init_restarts=r), 5) for r in (2, 3)]
     assert c3 <= c2
     assert e3 * 2 == e2 * 3  # the same work per restart
+
+
+def test_swap_limbs_brings_back_a_stride_found_the_wrong_way_round(setup):
+    """The initialization's local search from the limb hypotheses: a walking frame with the legs
+    swapped (left leg forward where the right one is) comes back to the true stride."""
+    from scapecap.track.tracker import LIMBS
+
+    body, cams, truth, _ = setup
+    left, right = LIMBS["l_leg"], LIMBS["r_leg"]
+    x = truth[2].copy()
+    x[sk.pose_index("l_hip_flex")], x[sk.pose_index("r_hip_flex")] = 0.45, -0.35  # a long stride
+    x[sk.pose_index("l_knee_flex")], x[sk.pose_index("r_knee_flex")] = 0.15, 0.7
+    masks = render_masks(body, cams, x[None])
+    wrong = x.copy()
+    wrong[left], wrong[right] = x[right], x[left]
+    tr = Tracker(cams, FAST, body=body, undistort=False)
+    try:
+        tr.cost.set_frame(list(masks[0]))
+        c_wrong = float(tr.cost.costs(wrong[None])[0])
+        st, c, ev = tr.swap_limbs(wrong, c_wrong, np.random.default_rng(0))
+        c_true = float(tr.cost.costs(x[None])[0])
+    finally:
+        tr.release()
+    assert ev >= FAST.init_particles * FAST.layers
+    assert c < c_wrong and c < 1.5 * c_true
+    for dofs in (left, right):
+        assert np.abs(st[dofs] - x[dofs]).max() < 0.5 * np.abs(wrong[dofs] - x[dofs]).max()
