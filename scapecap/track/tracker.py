@@ -9,21 +9,19 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    above the hull centroid, search the heading over ``headings`` orientations (plus the hull's
    thin-axis pair) in the neutral pose (arms hanging), then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and the three at right angles to it, then of all angles
-   from the best two of those, each followed by :meth:`Tracker.swap_limbs` (a local search that
-   also starts from the legs or arms swapped: a broad search can find the stride the wrong way
-   round, and the twin search below then turns the body to explain it), then a search from the
-   winner's front/back twin
-   (:func:`mirror_state`) and from the winner turned by each of ``heading_probes``; the lowest
-   cost wins. (The limb swaps: on a synthesized walk, ``synth --seed 41``, tracker seed 0, the
-   broad search near the right heading ended at cost 0.40 with the stride reversed, the twin
-   search from there drifted 1.4 rad to a body turned sideways at 0.36, and the track kept it
-   (1.51 rad off, fit 45.1 mm surface distance); with the swaps that search reaches 0.30 and the
-   track is 0.03 rad off (fit 9.9 mm). Over two walks and the ``poses`` take at tracker seeds
-   0 / 1 and two more walks at seed 0, the fits measured 45.1 / 11.2, 18.7 / 12.1, 9.6, 7.2 mm
-   before and 9.9 / 11.6, 11.5 / 11.3, 10.1, 8.4 mm after: the gain is where the old search
-   failed, elsewhere the tracks differ by chance. An initialization costs 29 % more
-   evaluations: 71,462 against 55,232.) (On 3 synthesized walks -- 1280x720, the bench's, the example's -- the probes
-   lowered the first frame's cost from 0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut
+   from the best two of those, then a search from the winner's front/back twin
+   (:func:`mirror_state`) and from the winner turned by each of ``heading_probes``. Then, on a
+   random stream of its own (``init_limb_swaps``), :meth:`Tracker.swap_limbs` from the better
+   broad search, and where that beats the winner, its twin and probes too; the lowest cost wins.
+   (The limb swaps: on a synthesized walk, ``synth --seed 41``, tracker seed 0, the broad search
+   near the right heading ended at cost 0.40 with the stride reversed, the twin search from there
+   drifted 1.4 rad to a body turned sideways at 0.36, and the track kept it (1.51 rad off, fit
+   45.1 mm surface distance); with the swaps the track is 0.08 rad off (fit 10.9 mm). The branch
+   leaves the other draws alone, so where the old search was right nothing changes: the bench's
+   and the example's walks track and fit to the same numbers. It costs a local search a
+   restart, and the twin and probes more where it wins: 63,347 evaluations an initialization on
+   the bench's walk, 79,577 on that one, against 55,232 without.) (On 3 synthesized walks --
+   1280x720, the bench's, the example's -- the probes lowered the first frame's cost from 0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut
    the first one's heading error from 0.33 rad to 0.13, for 4-8 s more per initialization; the
    fit from those tracks: 7.6 / 8.0 / 6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds);
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
@@ -139,7 +137,7 @@ class TrackSettings:
     scale : working image scale (None: cameras scaled to ``WORK_WIDTH_PX`` wide).
     headings : orientations tried by the heading search.
     heading_probes : heading offsets (radians) searched from the initialization's winner.
-    init_limb_swaps : after each of the initialization's two broad searches, :meth:`Tracker.swap_limbs`.
+    init_limb_swaps : the initialization's limb-swap branch (module docstring, step 2).
     jump_factor, lost_floor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
     edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
@@ -389,19 +387,32 @@ class Tracker:
         full = self.sigmas(s.init_noise, 0.05)
         full[ROOT_TWIST] = 0.2
         best = None
-        local = self.sigmas(s.noise, s.translation_sigma_m)
         for k, (cst0, st) in enumerate(found[:2]):
             st2, cst, ev = self._run(st, full, s.init_particles, s.init_layers, rng)
             evals += ev
-            if s.init_limb_swaps:
-                st2, cst, ev = self.swap_limbs(st2, cst, rng)
-                evals += ev
             if best is None or cst < best[1]:
                 best = (st2, cst)
-        # the front/back twin of the winner, limbs already placed; then the winner turned a little
-        # either way (heading probes: the silhouettes of a walk pin the heading only weakly)
-        st2, cst, ev = self._run(mirror_state(best[0]), local, s.init_particles, s.layers, rng)
+        broad = best
+        best, ev = self._twin_and_probes(best, rng)
         evals += ev
+        if s.init_limb_swaps:
+            # a branch on its own random stream (rng.spawn leaves rng's draws as they were), so the
+            # initialization with it can only cost less than without
+            branch = rng.spawn(1)[0]
+            st3, cst3, ev = self.swap_limbs(broad[0], broad[1], branch)
+            evals += ev
+            if cst3 < best[1]:
+                best, ev = self._twin_and_probes((st3, cst3), branch)
+                evals += ev
+        return best[0], best[1], evals
+
+    def _twin_and_probes(self, best, rng):
+        """The front/back twin of the winner ``(state, cost)``, limbs already placed, then the winner
+        turned a little either way (heading probes: the silhouettes of a walk pin the heading only
+        weakly). Returns ((state, cost), evaluations)."""
+        s = self.settings
+        local = self.sigmas(s.noise, s.translation_sigma_m)
+        st2, cst, evals = self._run(mirror_state(best[0]), local, s.init_particles, s.layers, rng)
         if cst < best[1]:
             best = (st2, cst)
         for d in s.heading_probes:
@@ -411,7 +422,7 @@ class Tracker:
             evals += ev
             if cst < best[1]:
                 best = (st2, cst)
-        return best[0], best[1], evals
+        return best, evals
 
     def swap_limbs(self, state, cost, rng):
         """A local search (``init_particles`` x ``layers``) whose first particle set also holds

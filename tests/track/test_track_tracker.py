@@ -150,9 +150,23 @@ def test_heading_probes_only_lower_the_initialization_cost(setup):
     initialization with probes costs at most what it costs without, and spends their searches."""
     from dataclasses import replace
 
-    (s0, c0, e0), (s1, c1, e1) = [_initialize(setup, replace(FAST, heading_probes=p), 3) for p in ((), (-0.3, 0.3))]
+    alone = replace(FAST, init_limb_swaps=False)  # the swap branch runs probes of its own where it wins
+    (s0, c0, e0), (s1, c1, e1) = [_initialize(setup, replace(alone, heading_probes=p), 3) for p in ((), (-0.3, 0.3))]
     assert c1 <= c0
     assert e1 - e0 >= 2 * FAST.init_particles * FAST.layers  # a full search per probe
+
+
+def test_limb_swaps_only_lower_the_initialization_cost(setup):
+    """The limb-swap branch draws from a spawned stream, so the rest of the initialization makes the
+    same draws as without it: the cost can only fall, for at least the branch's local search."""
+    from dataclasses import replace
+
+    quick = replace(FAST, init_particles=100, init_layers=6)
+    (s0, c0, e0), (s1, c1, e1) = [_initialize(setup, replace(quick, init_limb_swaps=w), 3) for w in (False, True)]
+    assert c1 <= c0
+    assert e1 - e0 >= quick.init_particles * quick.layers
+    if c1 == c0:
+        np.testing.assert_array_equal(s1, s0)
 
 
 def test_a_third_restart_only_lowers_the_initialization_cost(setup):
