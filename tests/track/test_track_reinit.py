@@ -38,7 +38,7 @@ def test_lost_track_is_reinitialized_from_the_hull():
     assert res[2].cost < lost_cost  # the re-initialization won over the lost track
     # the hull re-places the body (the subject moved 0.3 m). The reduced search of this test settles
     # neither the heading nor the raised arms on every machine and seed (seeds 0-5 on an AMD EPYC:
-    # pelvis 50-88 mm off, heading 0.09-3.0 rad, joint error 0.16-0.42 m), so the pose bound is only
+    # pelvis 20-88 mm off, heading 0.09-3.0 rad, joint error 0.15-0.42 m), so the pose bound is only
     # that it beats the stale pose of the frame before (0.46 m)
     pelvis = sk.JOINT_NAMES.index("pelvis")
     assert np.linalg.norm(body.joints(turned)[pelvis] - body.joints(res[2].state)[pelvis]) < 0.1
