@@ -21,9 +21,10 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    and the example's walks track and fit to the same numbers. It costs a local search a
    restart, and the twin and probes more where it wins: 63,347 evaluations an initialization on
    the bench's walk, 79,577 on that one, against 55,232 without.) (On 3 synthesized walks --
-   1280x720, the bench's, the example's -- the probes lowered the first frame's cost from 0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut
-   the first one's heading error from 0.33 rad to 0.13, for 4-8 s more per initialization; the
-   fit from those tracks: 7.6 / 8.0 / 6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds);
+   1280x720, the bench's, the example's -- the probes lowered the first frame's cost from
+   0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut the first one's heading error from
+   0.33 rad to 0.13, for 4-8 s more per initialization; the fit from those tracks: 7.6 / 8.0 /
+   6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds);
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
