@@ -301,7 +301,8 @@ def default_stages(space: BodySpace, config: FitConfig, fixed_shape: bool = Fals
 
 def shape_directions(model) -> np.ndarray:
     """(2, B) unit directions in whitened shape space (beta / beta_std) that change the rest
-    body's height and its volume fastest (the second made orthogonal to the first).
+    body's height and its volume fastest (the second made orthogonal to the first); computed
+    once per model object (cached on it).
 
     The rest mesh is affine in beta, so finite differences of 1 std are exact up to the
     max/min in the height. Used to start the search near the subject's size
@@ -312,6 +313,9 @@ def shape_directions(model) -> np.ndarray:
     tpose = getattr(model, "tpose", None)
     if tpose is None:
         return np.zeros((0, nb))
+    cached = getattr(model, "_fit_shape_directions", None)
+    if cached is not None:
+        return cached.copy()
     faces = np.asarray(model.faces)
 
     def feats(beta):
@@ -325,7 +329,12 @@ def shape_directions(model) -> np.ndarray:
     d1 = g[0] / max(np.linalg.norm(g[0]), 1e-12)
     d2 = g[1] - (g[1] @ d1) * d1
     d2 = d2 / max(np.linalg.norm(d2), 1e-12)
-    return np.stack([d1, d2])
+    out = np.stack([d1, d2])
+    try:
+        model._fit_shape_directions = out  # fixed per model: every round of every frame asks
+    except AttributeError:  # pragma: no cover - frozen objects
+        pass
+    return out.copy()
 
 
 def shape_grid_search(cost_fn, space: "BodySpace", x0: np.ndarray, directions: np.ndarray,
@@ -457,12 +466,41 @@ def twin_state(model, space: BodySpace, x: np.ndarray, prior: float = 0.02) -> n
     hi = np.concatenate([space.upper[space.n_betas:space.n_betas + space.n_dof], np.full(3, np.inf)])
     start = np.clip(q0, lo + 1e-9, hi - 1e-9)
 
-    def residual(q):
-        j = np.asarray(model.joints_batch(b[None], q[None, :-3], q[None, -3:])[0], dtype=np.float64)
-        return np.concatenate([(j - target).ravel(), prior * (q[:-3] - start[:-3])])
+    def residuals(qs):  # (N, P + 3) -> (N, R), one joints_batch call
+        qs = np.atleast_2d(qs)
+        j = np.asarray(model.joints_batch(np.repeat(b[None], len(qs), 0), qs[:, :-3], qs[:, -3:]), dtype=np.float64)
+        return np.concatenate([(j - target).reshape(len(qs), -1), prior * (qs[:, :-3] - start[:-3])], axis=1)
 
-    sol = least_squares(residual, start, bounds=(lo, hi), diff_step=1e-4, max_nfev=200)
+    def residual(q):
+        return residuals(q)[0]
+
+    sol = least_squares(residual, start, bounds=(lo, hi), diff_step=1e-4, max_nfev=200,
+                        jac=_batched_jacobian(residual, residuals, 1e-4, (lo, hi)))
     return space.join(b, sol.x[:-3], sol.x[-3:])
+
+
+def _batched_jacobian(fun, batch_fun, rel_step: float, bounds):
+    """A ``least_squares`` Jacobian: scipy's own 2-point differences (same steps, same bound
+    handling, so the same numbers as ``jac='2-point'``) with the perturbed points evaluated in
+    one ``batch_fun`` call ((N, n) -> (N, m)) instead of n calls. '2-point' where this scipy's
+    ``approx_derivative`` has no ``workers`` argument."""
+    import inspect
+
+    try:
+        from scipy.optimize._numdiff import approx_derivative
+    except ImportError:  # pragma: no cover - a scipy that moved it
+        return "2-point"
+    if "workers" not in inspect.signature(approx_derivative).parameters:
+        return "2-point"
+
+    def batch_map(_fun, points):
+        return list(batch_fun(np.array(list(points))))
+
+    def jac(x, *args):
+        return approx_derivative(fun, x, method="2-point", rel_step=rel_step, f0=fun(x), bounds=bounds,
+                                 workers=batch_map)
+
+    return jac
 
 
 #: Limb chains for :func:`chain_candidates`: (middle angle, upper joint's angles, end joint kept still).

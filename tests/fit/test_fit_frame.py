@@ -108,6 +108,51 @@ def test_twin_state_puts_each_joint_where_its_other_side_was(scape):
     assert err.mean() < 0.3 * np.linalg.norm(simple - j, axis=1).mean(), err
 
 
+def test_batched_jacobian_gives_scipys_2_point_numbers():
+    from scipy.optimize import least_squares
+    from scipy.optimize._numdiff import approx_derivative
+
+    from scapecap.fit.frame import _batched_jacobian
+
+    calls = []
+
+    def batch(xs):  # (N, 3) -> (N, 4), nonlinear, one call for all the points
+        xs = np.atleast_2d(xs)
+        calls.append(len(xs))
+        return np.stack([np.sin(xs[:, 0]) * xs[:, 1], xs[:, 1] ** 3, np.exp(xs[:, 2]) - xs[:, 0], xs.sum(1)], 1)
+
+    def fun(x):
+        return batch(x)[0]
+
+    bounds = (np.array([-1.0, 0.0, -np.inf]), np.array([1.0, 2.0, 0.5]))
+    jac = _batched_jacobian(fun, batch, 1e-4, bounds)
+    if jac == "2-point":
+        pytest.skip("this scipy's approx_derivative has no workers argument")
+    for x in (np.array([0.3, 1.2, -0.4]), np.array([1.0, 0.0, 0.5]), np.array([0.0, 2.0, 0.0])):  # inside, at bounds
+        calls.clear()
+        got = jac(x)
+        assert calls == [1, 3]  # f0, then the 3 perturbed points at once
+        want = approx_derivative(fun, x, method="2-point", rel_step=1e-4, bounds=bounds)
+        np.testing.assert_array_equal(got, want)
+    x0 = np.array([0.5, 1.5, 0.2])
+    a = least_squares(fun, x0, bounds=bounds, diff_step=1e-4, max_nfev=50)
+    b = least_squares(fun, x0, bounds=bounds, diff_step=1e-4, max_nfev=50, jac=jac)
+    np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_shape_directions_are_cached_per_model(scape):
+    from scapecap.fit.frame import shape_directions
+
+    d = shape_directions(scape)
+    assert getattr(scape, "_fit_shape_directions", None) is not None
+    d[:] = 0.0  # callers get a copy
+    again = shape_directions(scape)
+    assert again.shape == (2, scape.n_betas)
+    np.testing.assert_allclose(np.linalg.norm(again, axis=1), 1.0)
+    assert abs(float(again[0] @ again[1])) < 1e-9
+    np.testing.assert_array_equal(again, shape_directions(scape))
+
+
 def test_chain_candidates_bend_the_elbow_and_keep_the_wrist_near(scape):
     from scapecap.fit.frame import chain_candidates, chain_scans
 
