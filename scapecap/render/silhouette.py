@@ -221,6 +221,19 @@ class SilhouetteRenderer:
 
         vertices : (B, V, 3) float, meters, world frame. ``views`` as in :meth:`render`.
         """
+        parts = list(self.render_parts(vertices, views))
+        if self.backend == "cpu":
+            return parts[0] if parts else []
+        if self.uniform:
+            if not parts:
+                return np.zeros((0, len(self._views(views))) + self.sizes_hw[0], bool)
+            return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
+        return [m for p in parts for m in p]
+
+    def render_parts(self, vertices: np.ndarray, views=None):
+        """:meth:`render_batch` one readback at a time: yields each chunk's silhouettes, (n, C, H,
+        W) bool (or per-mesh lists when the views differ in size), in mesh order, without the
+        copy that joins the chunks (the CPU backend yields all meshes at once)."""
         v = self._check(vertices, batch=True)
         if self.vertex_index is not None:
             v = v[:, self.vertex_index]
@@ -230,13 +243,10 @@ class SilhouetteRenderer:
             for vb in v:
                 faces, cull = self._cpu_faces(vb)
                 res.append([render_silhouette_cpu(self.cameras[c], vb, faces, cull=cull) for c in views])
-            return np.array(res, dtype=bool) if (self.uniform and len(v)) else res
-        parts = [self._render_chunk(v[s : s + self.chunk], views) for s in range(0, len(v), self.chunk)]
-        if self.uniform:
-            if len(parts) == 1:
-                return parts[0]
-            return np.concatenate(parts, axis=0) if parts else np.zeros((0, len(views)) + self.sizes_hw[0], bool)
-        return [m for p in parts for m in p]
+            yield np.array(res, dtype=bool) if (self.uniform and len(v)) else res
+            return
+        for s in range(0, len(v), self.chunk):
+            yield self._render_chunk(v[s : s + self.chunk], views)
 
     def _cpu_faces(self, vb):
         """Faces made outward-CCW for the CPU rasterizer's culling, and whether to cull."""

@@ -130,6 +130,33 @@ def test_scaled_cost_is_comparable():
 
 
 @gl
+def test_bbox_word_scan_matches_the_byte_scan():
+    def by_bytes(m):
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        return None if rows.size == 0 else (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
+
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        h, w = int(rng.integers(1, 40)), int(rng.integers(1, 7)) * 8
+        m = np.zeros((h, w), bool)
+        for _ in range(int(rng.integers(0, 4))):
+            m[rng.integers(0, h), rng.integers(0, w)] = True
+        assert bbox(m) == by_bytes(m)  # the 64-bit word path (width a multiple of 8)
+        assert bbox(m[:, 1:]) == by_bytes(m[:, 1:])  # not contiguous: the byte path
+    m = rect(48, 64, 5, 9, 63, 64)
+    assert bbox(m) == (5, 9, 63, 64)
+
+
+def test_likelihood_costs_over_several_readbacks_are_the_single_costs():
+    v, f = standin_body("low")
+    cams = ring_cameras(2, (160, 120))
+    truth = SilhouetteRenderer(cams, f).render(v)
+    L = Likelihood(cams, list(truth), f, undistort=False, renderer=SilhouetteRenderer(cams, f, max_batch=2))
+    batch = v[None] + np.linspace(0, 0.1, 5)[:, None, None] * np.array([1.0, 0.3, 0.0])
+    np.testing.assert_array_equal(L.costs(batch), [L.cost(b) for b in batch])
+    L.renderer.release()
+
+
 def test_likelihood_fast_path_missing_views_and_batch():
     v, f = standin_body("low")
     cams = ring_cameras(3, (160, 120))

@@ -85,6 +85,18 @@ def test_culling_winding_and_batch(scene):
 
 
 @gl
+def test_render_parts_are_the_batch_one_readback_at_a_time(scene):
+    v, f, cams = scene
+    r = SilhouetteRenderer(cams, f, max_batch=2)
+    batch = v[None] + np.array([[0, 0, 0], [0.05, 0, 0], [0, 0.1, 0], [0, 0, -0.1], [0.1, 0.1, 0]])[:, None, :]
+    parts = list(r.render_parts(batch, views=[2, 0]))
+    assert [len(p) for p in parts] == [2, 2, 1]
+    np.testing.assert_array_equal(np.concatenate(parts), r.render_batch(batch, views=[2, 0]))
+    assert r.render_batch(batch[:0]).shape == (0, 3, 240, 320)
+    r.release()
+
+
+@gl
 def test_determinism_across_instances_and_contexts(scene):
     v, f, cams = scene
     r1 = SilhouetteRenderer(cams, f)
