@@ -10,21 +10,21 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    thin-axis pair) in the neutral pose (arms hanging), then a broad annealed search of the root and torso
    (limbs at rest) from the best heading and the three at right angles to it, then of all angles
    from the best two of those, then a search from the winner's front/back twin
-   (:func:`mirror_state`) and from the winner turned by each of ``heading_probes``. Then, on a
+   (:func:`mirror_state`) and from the winner turned by each of ``heading_probes`` (on 3
+   synthesized walks -- 1280x720, the bench's, the example's -- the probes lowered the first
+   frame's cost from 0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut the first one's
+   heading error from 0.33 rad to 0.13, for 4-8 s more per initialization; the fit from those
+   tracks: 7.6 / 8.0 / 6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds). Then, on a
    random stream of its own (``init_limb_swaps``), :meth:`Tracker.swap_limbs` from the better
-   broad search, and where that beats the winner, its twin and probes too; the lowest cost wins.
-   (The limb swaps: on a synthesized walk, ``synth --seed 41``, tracker seed 0, the broad search
-   near the right heading ended at cost 0.40 with the stride reversed, the twin search from there
-   drifted 1.4 rad to a body turned sideways at 0.36, and the track kept it (1.51 rad off, fit
-   45.1 mm surface distance); with the swaps the track is 0.08 rad off (fit 10.9 mm). The branch
-   leaves the other draws alone, so where the old search was right nothing changes: the bench's
-   and the example's walks track and fit to the same numbers. It costs a local search a
-   restart, and the twin and probes more where it wins: 63,347 evaluations an initialization on
-   the bench's walk, 79,577 on that one, against 55,232 without.) (On 3 synthesized walks --
-   1280x720, the bench's, the example's -- the probes lowered the first frame's cost from
-   0.317 / 0.403 / 0.340 to 0.294 / 0.301 / 0.294 and cut the first one's heading error from
-   0.33 rad to 0.13, for 4-8 s more per initialization; the fit from those tracks: 7.6 / 8.0 /
-   6.7 mm surface distance against 8.9 / 8.8 / 6.7 mm, 2 seeds);
+   broad search, and where that beats the winner, its twin and probes too; the lowest cost wins
+   (on a synthesized walk, ``synth --seed 41``, tracker seed 0, the broad search near the right
+   heading ended at cost 0.40 with the stride reversed, the twin search from there drifted 1.4
+   rad to a body turned sideways at 0.36, and the track kept it: 1.51 rad off, fit 45.1 mm
+   surface distance; with the swaps the track is 0.08 rad off, fit 10.9 mm. The branch leaves
+   the other draws alone, so where the old search was right nothing changes: the bench's and
+   the example's walks track and fit to the same numbers. It costs a local search a restart,
+   and the twin and probes more where it wins: 63,347 evaluations an initialization on the
+   bench's walk, 79,577 on that one, against 55,232 without);
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
