@@ -42,6 +42,7 @@ The likelihood objects need ``costs(VB (N, V, 3)) -> (N,)`` and ``precision_reca
 
 from __future__ import annotations
 
+import functools
 import time
 import weakref
 from dataclasses import dataclass, field, replace
@@ -479,18 +480,25 @@ def twin_state(model, space: BodySpace, x: np.ndarray, prior: float = 0.02) -> n
     return space.join(b, sol.x[:-3], sol.x[-3:])
 
 
-def _batched_jacobian(fun, batch_fun, rel_step: float, bounds):
-    """A ``least_squares`` Jacobian: scipy's own 2-point differences (same steps, same bound
-    handling, so the same numbers as ``jac='2-point'``) with the perturbed points evaluated in
-    one ``batch_fun`` call ((N, n) -> (N, m)) instead of n calls. '2-point' where this scipy's
-    ``approx_derivative`` has no ``workers`` argument."""
+@functools.lru_cache(maxsize=1)
+def _approx_derivative_with_workers():
+    """scipy's ``approx_derivative`` when this scipy's takes a ``workers`` map, else None (checked once)."""
     import inspect
 
     try:
         from scipy.optimize._numdiff import approx_derivative
     except ImportError:  # pragma: no cover - a scipy that moved it
-        return "2-point"
-    if "workers" not in inspect.signature(approx_derivative).parameters:
+        return None
+    return approx_derivative if "workers" in inspect.signature(approx_derivative).parameters else None
+
+
+def _batched_jacobian(fun, batch_fun, rel_step: float, bounds):
+    """A ``least_squares`` Jacobian: scipy's own 2-point differences (same steps, same bound
+    handling, so the same numbers as ``jac='2-point'``) with the perturbed points evaluated in
+    one ``batch_fun`` call ((N, n) -> (N, m)) instead of n calls. '2-point' where this scipy's
+    ``approx_derivative`` has no ``workers`` argument."""
+    approx_derivative = _approx_derivative_with_workers()
+    if approx_derivative is None:
         return "2-point"
 
     def batch_map(_fun, points):

@@ -223,7 +223,7 @@ class SilhouetteRenderer:
         """
         parts = list(self.render_parts(vertices, views))
         if self.backend == "cpu":
-            return parts[0] if parts else []
+            return parts[0]  # one part: every mesh
         if self.uniform:
             if not parts:
                 return np.zeros((0, len(self._views(views))) + self.sizes_hw[0], bool)
