@@ -44,7 +44,7 @@ def _copy_take(src: Path, dst: Path) -> None:
 @click.argument("workdir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--frames", default="0:3", show_default=True, help="Frames to track and fit.")
 @click.option("--evaluations", default=1500, show_default=True,
-              help="Likelihood evaluations per search round of the fit (the fit's default: 3 rounds).")
+              help="Likelihood evaluations per search round of the fit (the fit's default: 2 rounds and a polish of as many).")
 @click.option("--seed", default=0, show_default=True)
 def main(example: Path, workdir: Path, frames: str, evaluations: int, seed: int):
     """Run the pipeline on EXAMPLE (a synthesized take with truth/) inside WORKDIR."""

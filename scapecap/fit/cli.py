@@ -21,6 +21,8 @@ from scapecap.fit.frame import FitConfig
 @click.option("--rounds", type=click.IntRange(min=1), default=FitConfig.rounds, show_default=True,
               help="Search rounds per frame, each from the best pose so far (1: the paper's single search).")
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
+@click.option("--polish", type=click.FloatRange(min=0), default=FitConfig.polish, show_default=True,
+              help="CMA-ES polish of the best round, evaluations as a fraction of --evaluations (0: off).")
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
               help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
 @click.option("--max-width", type=click.IntRange(min=0), default=FitConfig.max_width, show_default=True,
@@ -32,8 +34,8 @@ from scapecap.fit.frame import FitConfig
               help="SCAPE model file (default: the embedded model).")
 @click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
               help="Initial poses (default: TAKE/track/cylinders.json).")
-def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, a, max_width, shared_shape,
-            no_refine, force, model_path, track_path):
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, polish, a, max_width,
+            shared_shape, no_refine, force, model_path, track_path):
     """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
 
     Writes out/fit/<frame>.json and .ply, out/overlays/<frame>.jpg, out/convergence.png and
@@ -43,8 +45,8 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
 
     from scapecap.fit.run import fit_take, summary_table
 
-    config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, refine=not no_refine, a=a,
-                       max_width=max_width)
+    config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, polish=polish, refine=not no_refine,
+                       a=a, max_width=max_width)
     bar = tqdm(desc="fit", unit="frame", leave=True, delay=1.0)  # no bar for an input error at once
 
     def on_frame(frame, rec, err):

@@ -17,16 +17,24 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
    feet kept in place);
 5. ``all``: everything, level 0, narrower;
 6. ``fine``: everything at level 1 (the decimated mesh, full-resolution images), narrow;
+7. the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
+   plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it
+   lowers the cost faster per evaluation than the last stochastic stage did; then the
+   full-resolution mesh (level 2) scores the result (optionally a short polish there,
+   ``full_refine``).
 
 (``pose_first=False`` gives the older order: ``shape+torso``, ``limbs``, ``all``, ``fine``.)
 That is one round (:func:`fit_round`); :func:`fit_frame` runs ``rounds`` of them, each from the
-best pose so far, and keeps the lowest cost.
-
-then the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
-plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it lowers
-the cost faster per evaluation than the last stochastic stage did, and last the
-full-resolution mesh (level 2) scores the result (optionally a short polish there). The
-low-resolution model's shape coefficients are mapped from the full model's
+best pose so far, keeps the lowest full-resolution cost, and last polishes that state with
+CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``), kept if the
+full-resolution cost goes down. The polish is there because the rounds end in kinks, not in
+minima: on two synthesized walks (8 frames) the true state (true pose, the truth's shape
+coefficients) cost 0.55-0.82 of the fitted one, and along the straight line from the fit to the
+truth the cost falls from the first step on (1 % per 1 % of the way, in the frame looked at),
+yet from the fit the pattern search stops after 2 % (474 evaluations): its coordinate moves go
+uphill. In that frame CMA-ES, which learns the joint moves of shape and pose, gained 7.5 % in
+372 evaluations and 15 % in 744.
+The low-resolution model's shape coefficients are mapped from the full model's
 (:func:`lowres_beta_map`), since the two shape spaces are learned apart.
 The full mesh costs about 8x the decimated one to render on a CPU (triangle-bound), so the
 full budget at the full mesh would take several times the 10 s per frame target.
@@ -51,7 +59,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from scapecap.body.skeleton import JOINT_NAMES  # the named joints of the file formats (DESIGN.md)
-from scapecap.fit.refine import pattern_search
+from scapecap.fit.refine import cma_search, pattern_search
 from scapecap.fit.search import Stage, importance_search
 
 FORMAT_VERSION = 1
@@ -182,10 +190,22 @@ class FitConfig:
         far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
         cut the surface distance from 9.5 / 13.1 / 26.6 to 8.3 / 10.2 / 22.5 mm; two rounds of
-        750 were worse than one of 1,500 on the surface distance. A third round (the default,
-        3 x 1,500) cut it again, from 7.7 / 10.0 / 22.3 to 6.7 / 8.8 / 19.0 mm, and raised
+        750 were worse than one of 1,500 on the surface distance. A third round (3 x 1,500, the
+        default until the polish came) cut it again, from 7.7 / 10.0 / 22.3 to 6.7 / 8.8 / 19.0 mm, and raised
         precision / recall from 92.0 / 92.7 to 93.1 / 93.7 %; at the same 4,500 evaluations, 4
         rounds of 1,125 and 6 of 750 measured 10.7 and 11.6 mm mean surface distance against 11.2.
+        With the polish, 2 rounds are the default (below).
+    polish : evaluations of the CMA-ES polish after the rounds (:func:`fit_frame`), as a fraction
+        of ``evaluations`` (0: off); ``cma_sigma`` is its first step in units of the pattern
+        search's steps (:func:`refine_steps`), ``cma_popsize`` its samples per generation. On 4
+        synthesized 4-frame takes (3 walks, one take of varied poses) x 2 seeds, the mean surface
+        distance was 10.03 / 10.65 mm (seed 0 / 1) with 3 rounds and no polish; 9.01 / 9.70 with
+        a polish of 0.5 after them; 10.18 / 10.44 when those same 5,250 evaluations went to 3
+        rounds of 1,750; and 8.57 / 9.67 with 2 rounds and a polish of 1.0, the default: the 4,500
+        evaluations of 3 plain rounds. Precision / recall rose from 93.7 / 95.2 to 94.6 / 95.6 %
+        (seed 0). On the bench walk the arm span got worse (-4 / -3 to -26 / -20 mm) and the
+        height better (+25 / +28 to +21 / +20 mm). CMA-ES in place of each round's pattern search
+        was worse (10.70 / 11.73 mm): that search's larger moves matter within the rounds.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -221,7 +241,10 @@ class FitConfig:
     scan_before: str = "all"
     scan_lengths: bool = True
     scan_arms: bool = True
-    rounds: int = 3
+    rounds: int = 2
+    polish: float = 1.0
+    cma_sigma: float = 0.08
+    cma_popsize: int = 12
 
 
 def search_scale(cameras, max_width: int) -> float:
@@ -803,9 +826,66 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
             best = res
         _, pose, trans = space.split(best.x)
     rec = dict(best.record)
+    x, verts = best.x, best.vertices
+    n_polish = int(round(config.polish * config.evaluations))
+    if n_polish > 0:
+        fns, liks = level_costs(model, likelihoods, space)
+        c1 = float(fns[1](x[None])[0])
+        active = np.ones(space.dim, bool) if beta is None else ~space.mask("shape")
+        rr = cma_search(fns[1], x, c1, refine_steps(space), space.lower, space.upper, n_polish, rng,
+                        sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress)
+        history.append([spent + 1, c1, 1])
+        history.extend([spent + 1 + e, float(c), 1] for e, c in rr.history)
+        spent += 1 + rr.evaluations
+        polish = {"evaluations": rr.evaluations + 1, "kept": False, "gain": float(c1 - rr.cost)}
+        if rr.cost < c1:
+            cf = float(fns[2](rr.x[None])[0])
+            spent += 1
+            polish["evaluations"] += 1
+            history.append([spent, cf, 2])
+            if cf < rec["cost"]:
+                verts, state = state_record(model, liks[2], space, rr.x, cf)
+                rec.update(state)
+                x, polish["kept"] = rr.x, True
+        rec["polish"] = polish
     rec.update(init_cost=first_init, evaluations=spent, seconds=float(time.perf_counter() - t0), history=history,
                rounds=rounds)
-    return FrameFit(x=best.x, vertices=best.vertices, record=rec)
+    return FrameFit(x=x, vertices=verts, record=rec)
+
+
+def level_costs(model, likelihoods: Sequence, space: BodySpace) -> tuple[list, list]:
+    """The three cost levels of a frame's fit: ([coarse, medium, fine] batch costs (N, D) -> (N,),
+    [coarse, medium, fine] likelihoods).
+
+    Given three likelihoods (coarse, medium, fine), the low-resolution mesh (``model.lowres``, if
+    any) is drawn at the coarse and medium levels and the full mesh at the fine one; given two,
+    they are (coarse, fine) and fine serves as medium; given one, it serves all levels.
+    """
+    liks = list(likelihoods)
+    if len(liks) == 1:
+        liks = liks * 3
+    elif len(liks) == 2:
+        liks = [liks[0], liks[1], liks[1]]
+    low = getattr(model, "lowres", None)
+    bmap = lowres_beta_map(model) if low is not None else None
+    fns = []
+    for k in range(3):  # level k: 0 coarse (low mesh), 1 medium (low mesh), 2 fine (full mesh)
+        use_low = low is not None and k < 2 and liks[k] is not liks[2]
+        fns.append(batch_cost(low if use_low else model, liks[k], space, beta_map=bmap if use_low else None))
+    return fns, liks
+
+
+def state_record(model, likelihood, space: BodySpace, x: np.ndarray, cost: float) -> tuple[np.ndarray, dict]:
+    """The posed full-resolution mesh (V, 3) float32 of state ``x`` (D,) and its record fields:
+    betas, pose, pose_names, translation, joints (meters, world frame), cost (``cost``, as given)
+    and the silhouette precision and recall of ``likelihood`` (the full-resolution one)."""
+    b, p, t = space.split(x)
+    verts = np.asarray(model.mesh(b, p, t), dtype=np.float32)
+    pr = likelihood.precision_recall(verts)
+    return verts, {"betas": b.tolist(), "pose": p.tolist(),
+                   "pose_names": list(space.names[space.n_betas:space.n_betas + space.n_dof]),
+                   "translation": t.tolist(), "joints": named_joints(model, b, p, t), "cost": float(cost),
+                   "precision": float(pr.get("precision", np.nan)), "recall": float(pr.get("recall", np.nan))}
 
 
 def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np.random.Generator,
@@ -835,22 +915,7 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     """
     t0 = time.perf_counter()
     space = body_space(model)
-    liks = list(likelihoods)
-    if len(liks) == 1:
-        liks = liks * 3
-    elif len(liks) == 2:
-        liks = [liks[0], liks[1], liks[1]]
-    low = getattr(model, "lowres", None)
-    bmap = lowres_beta_map(model) if low is not None else None
-    fns = {}
-
-    def level_cost(k):  # level k: 0 coarse (low mesh), 1 medium (low mesh), 2 fine (full mesh)
-        if k not in fns:
-            use_low = low is not None and k < 2 and liks[k] is not liks[2]
-            fns[k] = batch_cost(low if use_low else model, liks[k], space, beta_map=bmap if use_low else None)
-        return fns[k]
-
-    cost_fns = [level_cost(0), level_cost(1), level_cost(2)]
+    cost_fns, liks = level_costs(model, likelihoods, space)
     fixed = beta is not None
     beta0 = np.zeros(space.n_betas) if beta is None else np.asarray(beta, dtype=np.float64).reshape(space.n_betas)
     x0 = space.join(beta0, init_pose, init_translation)
@@ -958,22 +1023,13 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         evaluations += rr.evaluations
         if rr.cost < cost:
             x, cost = rr.x, rr.cost
-    b, p, t = space.split(x)
-    verts = np.asarray(model.mesh(b, p, t), dtype=np.float32)
-    pr = liks[2].precision_recall(verts)
+    verts, state = state_record(model, liks[2], space, x, cost)
     record = {
         "format_version": FORMAT_VERSION,
         "frame": frame,
-        "betas": b.tolist(),
-        "pose": p.tolist(),
-        "pose_names": list(space.names[space.n_betas:space.n_betas + space.n_dof]),
-        "translation": t.tolist(),
-        "joints": named_joints(model, b, p, t),
-        "cost": float(cost),
+        **state,
         "init_cost": init_cost,
         "search_cost": float(search_cost),
-        "precision": float(pr.get("precision", np.nan)),
-        "recall": float(pr.get("recall", np.nan)),
         "evaluations": int(evaluations),
         "seconds": float(time.perf_counter() - t0),
         "shared_shape": bool(fixed),

@@ -117,3 +117,96 @@ def pattern_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float
             stopped = "slow"
             break
     return RefineResult(x=x, cost=f, evaluations=evaluations, history=history, stopped=stopped)
+
+
+def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, scale, lower, upper,
+               max_evaluations: int, rng: np.random.Generator, sigma: float = 0.08, popsize: int = 12,
+               active=None, min_gain_per_evaluation: float = 0.0, window: int = 6,
+               progress: Callable[[int], None] | None = None) -> RefineResult:
+    """Minimize ``cost_fn`` locally from ``x0`` by CMA-ES (Hansen's (mu/mu_w, lambda) rules, full
+    covariance) in the coordinates ``u = (x - x0) / scale`` of the ``active`` dimensions.
+
+    Unlike the pattern search it learns the directions in which the dimensions must move
+    together: the silhouette cost has kinks along the ridges where a model edge sits on an image
+    edge, so a move of one coordinate is uphill in both directions while a joint move (shape and
+    pose together) goes on down.
+
+    Parameters
+    ----------
+    cost_fn : (N, D) -> (N,) batch cost. x0 : (D,) start; cost0 : float, its cost.
+    scale : (D,) units of the search coordinates (e.g. the pattern search's first steps).
+    lower, upper : (D,) box; samples are clipped into it (and their coordinates with them).
+    max_evaluations : int, budget (whole generations of ``popsize``).
+    rng : np.random.Generator (the only randomness: the same generator state, the same result).
+    sigma : float, first step size in ``scale`` units.
+    popsize : int, lambda, samples per generation (mu = lambda // 2 parents).
+    active : (D,) bool or None (all).
+    min_gain_per_evaluation : float, stop when the last ``window`` generations lowered the best
+        cost by less than this per evaluation.
+    window : int, generations of that check.
+
+    Returns
+    -------
+    RefineResult; ``history`` has one (evaluations, best cost) per generation.
+    """
+    x0 = np.asarray(x0, dtype=np.float64)
+    d = x0.size
+    active = np.ones(d, bool) if active is None else np.asarray(active, dtype=bool).reshape(d)
+    idx = np.flatnonzero(active)
+    n = idx.size
+    lam = max(4, int(popsize))
+    if n == 0 or max_evaluations < lam:
+        return RefineResult(x=x0.copy(), cost=float(cost0), evaluations=0, stopped="budget")
+    sc = np.broadcast_to(np.asarray(scale, dtype=np.float64), (d,))[idx]
+    lo = np.broadcast_to(np.asarray(lower, dtype=np.float64), (d,))[idx]
+    hi = np.broadcast_to(np.asarray(upper, dtype=np.float64), (d,))[idx]
+    base = x0[idx]
+    mu = lam // 2
+    w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+    w /= w.sum()
+    mueff = 1.0 / np.sum(w ** 2)
+    cc = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
+    cs = (mueff + 2) / (n + mueff + 5)
+    c1 = 2 / ((n + 1.3) ** 2 + mueff)
+    cmu = min(1 - c1, 2 * (mueff - 2 + 1 / mueff) / ((n + 2) ** 2 + mueff))
+    damps = 1 + 2 * max(0.0, np.sqrt((mueff - 1) / (n + 1)) - 1) + cs
+    chi_n = np.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n * n))
+    m, pc, ps = np.zeros(n), np.zeros(n), np.zeros(n)
+    C, B, D = np.eye(n), np.eye(n), np.ones(n)
+    sig = float(sigma)
+    x, f = x0.copy(), float(cost0)
+    evaluations, history, stopped, g = 0, [], "budget", 0
+    while evaluations + lam <= max_evaluations:
+        y = rng.standard_normal((lam, n)) @ (B * D).T
+        pts = np.clip(base + (m + sig * y) * sc, lo, hi)
+        u = (pts - base) / sc  # the clipped samples' coordinates
+        cand = np.repeat(x0[None], lam, axis=0)
+        cand[:, idx] = pts
+        c = np.asarray(cost_fn(cand), dtype=np.float64)
+        c = np.where(np.isfinite(c), c, np.inf)
+        evaluations += lam
+        if progress is not None:
+            progress(lam)
+        order = np.argsort(c, kind="stable")
+        if c[order[0]] < f:
+            x, f = cand[order[0]].copy(), float(c[order[0]])
+        history.append((evaluations, f))
+        ys = (u[order[:mu]] - m) / sig
+        yw = w @ ys
+        m = m + sig * yw
+        ps = (1 - cs) * ps + np.sqrt(cs * (2 - cs) * mueff) * (B @ ((B.T @ yw) / D))
+        hsig = np.linalg.norm(ps) / np.sqrt(1 - (1 - cs) ** (2 * (g + 1))) / chi_n < 1.4 + 2 / (n + 1)
+        pc = (1 - cc) * pc + hsig * np.sqrt(cc * (2 - cc) * mueff) * yw
+        C = ((1 - c1 - cmu) * C + c1 * (np.outer(pc, pc) + (1 - hsig) * cc * (2 - cc) * C)
+             + cmu * (ys.T * w) @ ys)
+        sig *= float(np.exp((cs / damps) * (np.linalg.norm(ps) / chi_n - 1)))
+        C = np.triu(C) + np.triu(C, 1).T
+        ev, B = np.linalg.eigh(C)
+        D = np.sqrt(np.maximum(ev, 1e-20))
+        g += 1
+        if min_gain_per_evaluation > 0 and g >= window:
+            before = history[-window - 1][1] if len(history) > window else float(cost0)
+            if (before - f) / (window * lam) < min_gain_per_evaluation:
+                stopped = "slow"
+                break
+    return RefineResult(x=x, cost=f, evaluations=evaluations, history=history, stopped=stopped)

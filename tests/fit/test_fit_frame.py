@@ -42,13 +42,13 @@ def test_body_space_layout_and_groups():
 
 def test_fit_improves_cost_from_perturbed_start_and_is_deterministic(setup):
     model, liks = setup
-    cfg = FitConfig(evaluations=300, particles=20)
+    cfg = FitConfig(evaluations=300, particles=20, rounds=3, polish=0.0)  # the polish: its own test
     start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
     a = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(5), cfg, frame="f")
     rec = a.record
     assert rec["cost"] < 0.5 * rec["init_cost"]
     assert rec["precision"] > 0.9 and rec["recall"] > 0.9
-    assert rec["evaluations"] <= 300 * cfg.rounds + 15 and cfg.rounds == 3
+    assert rec["evaluations"] <= 300 * cfg.rounds + 15
     assert len(rec["rounds"]) == 3 and rec["cost"] == min(r["cost"] for r in rec["rounds"])
     assert sum(r["evaluations"] for r in rec["rounds"]) == rec["evaluations"]
     one = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(5), replace(cfg, rounds=1))
@@ -310,3 +310,29 @@ def test_arm_scan_brings_back_a_forearm_left_in_the_wrong_place(scape, scape_fra
     # a state that is already right stays as it is
     xr, cr, _, _ = arm_scan(cost, fine, scape, space, x, float(cost(x[None])[0]))
     np.testing.assert_array_equal(xr, x)
+
+
+def test_polish_after_the_rounds_only_ever_lowers_the_cost_and_keeps_a_fixed_shape(setup):
+    model, liks = setup
+    cfg = FitConfig(evaluations=200, particles=20, rounds=2, polish=0.0)
+    start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
+    plain = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), cfg)
+    pol = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), replace(cfg, polish=0.48))
+    again = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), replace(cfg, polish=0.48))
+    rec = pol.record
+    assert "polish" not in plain.record
+    assert [r["cost"] for r in rec["rounds"]] == [r["cost"] for r in plain.record["rounds"]]  # same rounds first
+    assert rec["cost"] <= plain.record["cost"]
+    assert rec["evaluations"] == plain.record["evaluations"] + rec["polish"]["evaluations"]
+    assert rec["polish"]["evaluations"] in (97, 98) and rec["polish"]["gain"] >= 0
+    assert rec["polish"]["kept"] == (rec["cost"] < plain.record["cost"])
+    np.testing.assert_array_equal(pol.x, again.x)
+    space = body_space(model)
+    b, p, t = space.split(pol.x)
+    np.testing.assert_allclose(pol.vertices, model.mesh(b, p, t), atol=1e-5)
+    assert rec["betas"] == b.tolist() and rec["pose"] == p.tolist()
+    steps = [h[0] for h in rec["history"]]
+    assert steps == sorted(steps) and steps[-1] <= rec["evaluations"]
+    beta = np.array([0.5, -0.5])
+    fixed = fit_frame(model, liks, start, TRUE_T, np.random.default_rng(0), replace(cfg, polish=0.24), beta=beta)
+    np.testing.assert_array_equal(fixed.record["betas"], beta)

@@ -1,6 +1,6 @@
 import numpy as np
 
-from scapecap.fit.refine import pattern_search
+from scapecap.fit.refine import cma_search, pattern_search
 
 
 def cost(x):
@@ -34,3 +34,47 @@ def test_stops_when_gain_per_evaluation_is_low():
     r = pattern_search(cost, x0, float(cost(x0)[0]), np.full(3, 0.05), -np.ones(3), np.ones(3), 1000,
                        min_gain_per_evaluation=1.0)
     assert r.stopped == "slow" and r.evaluations < 20
+
+
+def ridge(x):
+    """A kinked valley: |x0 - x1| + 0.05 (x0 + x1 - 1)^2 + x2^2 (minimum at (0.5, 0.5, 0)). At (0, 0, 0)
+    every coordinate move is uphill in both directions; only the joint move (x0 and x1 together) goes down."""
+    x = np.atleast_2d(x)
+    return np.abs(x[:, 0] - x[:, 1]) + 0.05 * (x[:, 0] + x[:, 1] - 1.0) ** 2 + x[:, 2] ** 2
+
+
+def test_cma_search_goes_down_a_kinked_valley_that_stalls_the_pattern_search():
+    x0 = np.zeros(3)
+    c0 = float(ridge(x0)[0])
+    lo, hi = -np.ones(3), np.ones(3)
+    p = pattern_search(ridge, x0, c0, np.full(3, 0.1), lo, hi, 600)
+    r = cma_search(ridge, x0, c0, np.full(3, 0.1), lo, hi, 600, np.random.default_rng(0), sigma=1.0, popsize=8)
+    assert p.cost > 0.045  # stuck at the kink
+    assert r.cost < 0.01 and r.evaluations <= 600 and r.evaluations % 8 == 0
+    assert np.all(r.x >= lo) and np.all(r.x <= hi)
+    assert [c for _, c in r.history] == sorted([c for _, c in r.history], reverse=True)
+    again = cma_search(ridge, x0, c0, np.full(3, 0.1), lo, hi, 600, np.random.default_rng(0), sigma=1.0, popsize=8)
+    np.testing.assert_array_equal(r.x, again.x)
+
+
+def test_cma_search_keeps_inactive_dims_bounds_and_the_start_when_nothing_is_better():
+    x0 = np.zeros(3)
+    act = np.array([True, False, True])
+    hi = np.array([0.2, 1.0, 1.0])
+    r = cma_search(cost, x0, float(cost(x0)[0]), np.full(3, 0.1), -np.ones(3), hi, 240,
+                   np.random.default_rng(1), sigma=1.0, popsize=8, active=act)
+    assert r.x[1] == 0.0 and r.x[0] <= 0.2 and r.cost < float(cost(x0)[0])
+    best = np.array([0.3, -0.2, 0.1])
+    s = cma_search(cost, best, 0.0, np.full(3, 0.1), -np.ones(3), np.ones(3), 80, np.random.default_rng(2))
+    np.testing.assert_array_equal(s.x, best)
+    assert s.cost == 0.0
+    tiny = cma_search(cost, x0, 1.0, np.full(3, 0.1), -np.ones(3), np.ones(3), 5, np.random.default_rng(2),
+                      popsize=8)
+    assert tiny.evaluations == 0 and tiny.cost == 1.0
+
+
+def test_cma_search_stops_when_gain_per_evaluation_is_low():
+    x0 = np.array([0.3, -0.2, 0.1]) + 1e-4
+    r = cma_search(cost, x0, float(cost(x0)[0]), np.full(3, 0.01), -np.ones(3), np.ones(3), 1000,
+                   np.random.default_rng(0), popsize=8, min_gain_per_evaluation=1.0, window=3)
+    assert r.stopped == "slow" and r.evaluations == 24
