@@ -99,8 +99,8 @@ def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) 
          "unit": "mm", "target": "<= 10"},
         {"name": f"fit{tag}: mean joint error", "value": round(m["joint_mm"] or float("nan"), 1), "unit": "mm",
          "target": ""},
-        {"name": f"fit{tag}: seconds per frame ({ev} evaluations x {FitConfig.rounds} rounds, --jobs {jobs}, "
-                 f"wall / frames)",
+        {"name": f"fit{tag}: seconds per frame ({ev} evaluations x {FitConfig.rounds} rounds, polish "
+                 f"{FitConfig.polish:g}, --jobs {jobs}, wall / frames)",
          "value": round(wall / n, 2), "unit": "s", "target": "<= 10" if not extra else ""},
     ]
     return rows
