@@ -7,6 +7,10 @@ grow it a little. The refinement stops when the budget is spent, when every step
 floor, or when a sweep's gain per evaluation falls below ``min_gain_per_evaluation`` (so that
 it is kept only while it lowers the cost faster than the evaluations would elsewhere).
 No randomness: the same start gives the same result.
+
+:func:`cma_search` is the other local search here: CMA-ES, which learns the joint moves the
+coordinate moves miss (the fit's polish after the rounds); its only randomness is the generator
+it is given.
 """
 
 from __future__ import annotations
