@@ -10,7 +10,7 @@
 SCAPECAP ?= $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../.venv/bin/scapecap)
 TAKES ?= $(patsubst %/frames,%,$(wildcard $(abspath $(dir $(lastword $(MAKEFILE_LIST))))/*/frames))
 VIEWS ?= 4
-EVALUATIONS ?= 1500
+EVALUATIONS ?= 1250
 SEED ?= 0
 JOBS_PER_TAKE ?= 1
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import click
 
+from scapecap.fit.frame import FitConfig
 from scapecap.io.files import read_json
 
 
@@ -43,8 +44,8 @@ def _copy_take(src: Path, dst: Path) -> None:
 @click.argument("example", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.argument("workdir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--frames", default="0:3", show_default=True, help="Frames to track and fit.")
-@click.option("--evaluations", default=1500, show_default=True,
-              help="Likelihood evaluations per search round of the fit (the fit's default: 2 rounds and a polish of as many).")
+@click.option("--evaluations", default=FitConfig.evaluations, show_default=True,
+              help="Likelihood evaluations per search round of the fit (the fit's default: 2 rounds and a polish of 1.5 x as many).")
 @click.option("--seed", default=0, show_default=True)
 def main(example: Path, workdir: Path, frames: str, evaluations: int, seed: int):
     """Run the pipeline on EXAMPLE (a synthesized take with truth/) inside WORKDIR."""

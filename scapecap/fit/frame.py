@@ -134,7 +134,8 @@ def body_space(model, beta_bound: float = 6.0) -> BodySpace:
 class FitConfig:
     """Settings of one frame's fit (every field has a command-line option or a sane default).
 
-    evaluations : total likelihood evaluations per frame (the paper: about 1,500).
+    evaluations : likelihood evaluations of one search round (the paper's single search: about
+        1,500). A frame spends ``rounds`` x this plus the polish's ``polish`` x this.
     particles : N, samples per importance-sampling iteration (20: on a synthesized take, 20
         gave 1.5 mm lower surface distance and 1.5 % better precision and recall than 40 at
         1,500 evaluations: more iterations beat wider ones at this budget).
@@ -201,18 +202,26 @@ class FitConfig:
         synthesized 4-frame takes (3 walks, one take of varied poses) x 2 seeds, the mean surface
         distance was 10.03 / 10.65 mm (seed 0 / 1) with 3 rounds and no polish; 9.01 / 9.70 with
         a polish of 0.5 after them; 10.18 / 10.44 when those same 5,250 evaluations went to 3
-        rounds of 1,750; and 8.57 / 9.67 with 2 rounds and a polish of 1.0, the default: the 4,500
-        evaluations of 3 plain rounds. Precision / recall rose from 93.7 / 95.2 to 94.6 / 95.6 %
+        rounds of 1,750; and 8.57 / 9.67 with 2 rounds and a polish of 1.0 (the 4,500 evaluations
+        of 3 plain rounds). Precision / recall rose from 93.7 / 95.2 to 94.6 / 95.6 %
         (seed 0). On the bench walk the arm span got worse (-4 / -3 to -26 / -20 mm) and the
         height better (+25 / +28 to +21 / +20 mm). CMA-ES in place of each round's pattern search
         was worse (10.70 / 11.73 mm): that search's larger moves matter within the rounds.
+        Moving budget from the rounds to the polish paid again: on the same 4 takes x 4 seeds
+        (0-3), 2 rounds of 1,250 and a polish of 1.5 (4,375 evaluations, the default) against 2 of
+        1,500 and a polish of 1.0 measured 8.70 against 9.06 mm mean surface distance, 38 against
+        52 mm mean absolute arm span error and 8.2 against 9.8 mm height error, precision /
+        recall 94.7 / 95.6 against 94.6 / 95.5 %, in about the same time (34.5 against 36.6 s a
+        take, 4 frames, ``--jobs 2``); 2 rounds of 1,000 and a polish of 2.0 measured 8.87 mm
+        and 34 mm (seeds 0-2), a polish of 1.5 after rounds of 1,500 8.53 mm (seeds 0-1,
+        against 9.12) in 1.25 x the time.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
         (surface distance 9.4 vs 9.8 mm).
     """
 
-    evaluations: int = 1500
+    evaluations: int = 1250
     particles: int = 20
     refine: bool = True
     refine_fraction: float = 0.25
@@ -242,7 +251,7 @@ class FitConfig:
     scan_lengths: bool = True
     scan_arms: bool = True
     rounds: int = 2
-    polish: float = 1.0
+    polish: float = 1.5
     cma_sigma: float = 0.08
     cma_popsize: int = 12
 
