@@ -45,7 +45,8 @@ def _copy_take(src: Path, dst: Path) -> None:
 @click.argument("workdir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--frames", default="0:3", show_default=True, help="Frames to track and fit.")
 @click.option("--evaluations", default=FitConfig.evaluations, show_default=True,
-              help="Likelihood evaluations per search round of the fit (the fit's default: 2 rounds and a polish of 1.5 x as many).")
+              help=f"Likelihood evaluations per search round of the fit (the fit's default: {FitConfig.rounds} rounds "
+                   f"and a polish of {FitConfig.polish:g} x as many).")
 @click.option("--seed", default=0, show_default=True)
 def main(example: Path, workdir: Path, frames: str, evaluations: int, seed: int):
     """Run the pipeline on EXAMPLE (a synthesized take with truth/) inside WORKDIR."""
