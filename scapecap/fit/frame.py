@@ -212,8 +212,8 @@ class FitConfig:
         1,500 and a polish of 1.0 measured 8.70 against 9.06 mm mean surface distance, 38 against
         52 mm mean absolute arm span error and 8.2 against 9.8 mm height error, precision /
         recall 94.7 / 95.6 against 94.6 / 95.5 %, for 1.07 x the time (the bench walk, 4 frames,
-        ``--jobs 2``, the two alternated twice: 44.1 against 41.0 s; from these timings a polish
-        evaluation, at the medium level, costs about 4 x a round's on average); 2 rounds of 1,000
+        ``--jobs 2``, the two alternated twice: 44.1 against 41.0 s; the polish runs at the
+        medium level, most of a round at the coarse one); 2 rounds of 1,000
         and a polish of 2.0 measured 8.87 mm and 34 mm (seeds 0-2), a polish of 1.5 after rounds
         of 1,500 8.53 mm (seeds 0-1, against 9.12) in 1.25 x the time.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
