@@ -20,8 +20,8 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 7. the deterministic pattern search (:mod:`scapecap.fit.refine`) at level 1 (coordinate moves
    plus "pelvis alone" moves, :func:`compensated_directions`), which goes on only while it
    lowers the cost faster per evaluation than the last stochastic stage did; then the
-   full-resolution mesh (level 2) scores the result (optionally a short polish there,
-   ``full_refine``).
+   full-resolution mesh (level 2) scores the result (optionally after a short pattern search
+   there, ``full_refine``).
 
 (``pose_first=False`` gives the older order: ``shape+torso``, ``limbs``, ``all``, ``fine``.)
 That is one round (:func:`fit_round`); :func:`fit_frame` runs ``rounds`` of them, each from the
@@ -116,6 +116,11 @@ class BodySpace:
         """(D,) bool, the dimensions in any of ``groups``."""
         return np.isin(np.asarray(self.groups), groups)
 
+    def free(self, fixed_shape: bool) -> np.ndarray:
+        """(D,) bool, the dimensions a local search may move: all, or all but the shape when it is
+        fixed (``--shared-shape``)."""
+        return ~self.mask("shape") if fixed_shape else np.ones(self.dim, bool)
+
 
 def body_space(model, beta_bound: float = 6.0) -> BodySpace:
     """The :class:`BodySpace` of a model (see the module docstring for what it needs)."""
@@ -192,8 +197,9 @@ class FitConfig:
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
         cut the surface distance from 9.5 / 13.1 / 26.6 to 8.3 / 10.2 / 22.5 mm; two rounds of
         750 were worse than one of 1,500 on the surface distance. A third round (3 x 1,500, the
-        default until the polish came) cut it again, from 7.7 / 10.0 / 22.3 to 6.7 / 8.8 / 19.0 mm, and raised
-        precision / recall from 92.0 / 92.7 to 93.1 / 93.7 %; at the same 4,500 evaluations, 4
+        default until the polish came) cut it again, from 7.7 / 10.0 / 22.3 to 6.7 / 8.8 / 19.0
+        mm, and raised precision / recall from 92.0 / 92.7 to 93.1 / 93.7 %; at the same 4,500
+        evaluations, 4
         rounds of 1,125 and 6 of 750 measured 10.7 and 11.6 mm mean surface distance against 11.2.
         With the polish, 2 rounds are the default (below).
     polish : evaluations of the CMA-ES polish after the rounds (:func:`fit_frame`), as a fraction
@@ -843,7 +849,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     if n_polish > 0:
         fns, liks = level_costs(model, likelihoods, space)
         c1 = float(fns[1](x[None])[0])
-        active = np.ones(space.dim, bool) if beta is None else ~space.mask("shape")
+        active = space.free(beta is not None)
         rr = cma_search(fns[1], x, c1, refine_steps(space), space.lower, space.upper, n_polish, rng,
                         sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress)
         history.append([spent + 1, c1, 1])
@@ -1006,7 +1012,7 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         # the rate the stochastic search was achieving in its last stage, per evaluation
         last = [h for h in history if h[2] == 1]
         rate = max((last[0][1] - last[-1][1]) / max(last[-1][0] - last[0][0], 1), 0.0) if len(last) > 1 else 0.0
-        active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
+        active = space.free(fixed)
         steps = refine_steps(space)
         dirs = compensated_directions(model, space, x) if config.compensated_moves else None
         rr = pattern_search(cost_fns[1], x, cost, steps, lower, upper, refine_budget, active=active,
@@ -1027,7 +1033,7 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     history.append([evaluations, cost, 2])
     if config.full_refine > 0:
         steps = refine_steps(space) / 4.0
-        active = np.ones(space.dim, bool) if not fixed else ~space.mask("shape")
+        active = space.free(fixed)
         rr = pattern_search(cost_fns[2], x, cost, steps, lower, upper, int(config.full_refine), active=active,
                             progress=progress)
         for e, c in rr.history:

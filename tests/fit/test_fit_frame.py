@@ -33,6 +33,8 @@ def test_body_space_layout_and_groups():
     np.testing.assert_array_equal(s.join(b, p, t), np.arange(s.dim))
     assert s.groups[2] == "root" and s.groups[4] == "arms" and s.groups[6] == "legs" and s.groups[3] == "torso"
     assert dof_group("l_knee_flex") == "legs" and dof_group("head_lat") == "torso"
+    assert s.free(False).all() and s.free(False).shape == (s.dim,)
+    np.testing.assert_array_equal(s.free(True), ~s.mask("shape"))
     stages, refine = default_stages(s, FitConfig(evaluations=1500, particles=40))
     total = sum(st.evaluations for st in stages) + refine
     assert abs(total - 1500) <= 80
