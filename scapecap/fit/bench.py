@@ -109,9 +109,11 @@ def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) 
 def floor_rows(take: Path, out: Path) -> list[dict]:
     """Rows of :func:`scapecap.fit.evaluate.model_floor` on the bench take: the true T-pose
     projected on the shape space (from the fits' mean beta), SCAPE at that shape and the true poses
-    against the true meshes, and the height and arm span errors where the full-resolution
-    likelihood is lowest along the height and arm-length directions at the true poses."""
-    from scapecap.fit.evaluate import model_floor, project_tpose, read_ply, surface_distance
+    against the true meshes, the cost of that state over the fit's
+    (:func:`scapecap.fit.evaluate.truth_cost_ratio`), and the height and arm span errors where the
+    full-resolution likelihood is lowest along the height and arm-length directions at the true
+    poses."""
+    from scapecap.fit.evaluate import model_floor, project_tpose, read_ply, surface_distance, truth_cost_ratio
     from scapecap.fit.frame import FitConfig, batch_cost, body_space
     from scapecap.fit.run import FrameFitter
     from scapecap.io.files import read_json
@@ -128,6 +130,8 @@ def floor_rows(take: Path, out: Path) -> list[dict]:
         return batch_cost(model, fitter.likelihoods(fitter.take.read_masks(frame), config)[-1], space)
 
     floor = model_floor(model, beta, frames, cost_for)
+    fits = {p.stem: read_json(p) for p in sorted((out / "fit").glob("*.json"))}
+    ratio = truth_cost_ratio(space, beta, frames, fits, cost_for)
     dist = []
     for f in frames:
         vt, ft = read_ply(take / "truth" / "meshes" / f"{f['frame']}.ply")
@@ -138,6 +142,10 @@ def floor_rows(take: Path, out: Path) -> list[dict]:
                       f"{1000 * (floor['beta_arm_span_m'] - subject['arm_span_m']):+.1f}", "unit": "mm", "target": ""},
             {"name": "floor: SCAPE at that shape and the true poses, mean surface distance to the true meshes",
              "value": round(1000 * float(np.mean(dist)), 1), "unit": "mm", "target": ""}]
+    if ratio.size:
+        rows.append({"name": f"floor: cost of that shape at the true poses over the fit's cost, mean over frames "
+                             f"(range {ratio.min():.2f}-{ratio.max():.2f}; under 1: the search missed it)",
+                     "value": round(float(ratio.mean()), 3), "unit": "", "target": ""})
     for key, label, truth in (("height_m", "height", subject["height_m"]), ("arm_span_m", "arm span", subject["arm_span_m"])):
         err = 1000 * (floor[key] - truth)
         rows.append({"name": f"floor: {label} where the likelihood is lowest at the true poses, error (std over frames "

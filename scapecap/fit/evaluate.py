@@ -240,3 +240,27 @@ def model_floor(model, beta, truth_frames, cost_for, steps=np.linspace(-1.0, 1.0
         vals = np.array([measure(tpose_mesh(model, beta + s * d)[0]) for s in steps])
         out[key] = vals[np.asarray(found[key], dtype=int)]
     return out
+
+
+def truth_cost_ratio(space, beta, truth_frames, fit_records: dict, cost_for) -> np.ndarray:
+    """Per frame, the cost of the true state over the cost of the fitted one (both at full
+    resolution): below 1, the search missed a better state; about 1 or above, the silhouettes do
+    not favour the truth and a longer search would not find it.
+
+    space : :class:`scapecap.fit.frame.BodySpace`. beta : (B,) the truth's shape coefficients
+    (e.g. :func:`project_tpose` of the true T-pose). truth_frames : dicts with 'frame', 'pose',
+    'translation'. fit_records : {frame: fit record with 'betas', 'pose', 'translation'}.
+    cost_for(frame) -> batch cost ``(N, D) -> (N,)`` over states.
+
+    Returns (F,) float64, in ``truth_frames`` order (frames without a fit are skipped).
+    """
+    out = []
+    for f in truth_frames:
+        rec = fit_records.get(f["frame"])
+        if rec is None:
+            continue
+        xs = np.stack([space.join(beta, f["pose"], f["translation"]),
+                       space.join(rec["betas"], rec["pose"], rec["translation"])])
+        c = np.asarray(cost_for(f["frame"])(xs), dtype=np.float64)
+        out.append(c[0] / c[1] if c[1] > 0 else np.inf)
+    return np.array(out)

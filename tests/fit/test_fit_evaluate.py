@@ -81,3 +81,28 @@ def test_model_floor_measures_the_likelihood_minimum(scape):
     assert floor["arm_span_m"][0] == pytest.approx(arm_span(tpose_mesh(m, target)[0]), abs=1e-6)
     assert floor["height_m"][0] == pytest.approx(height(tpose_mesh(m, beta)[0]), abs=1e-6)
     assert floor["beta_arm_span_m"] < floor["arm_span_m"][0]
+
+
+def test_truth_cost_ratio_compares_the_true_state_with_the_fit(scape):
+    from scapecap.fit.evaluate import truth_cost_ratio
+    from scapecap.fit.frame import body_space
+
+    m = scape
+    space = body_space(m)
+    beta = 0.5 * m.beta_std
+    frames = [{"frame": f, "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, t]} for f, t in (("a", 0.0), ("b", 1.0))]
+    fits = {"a": {"betas": np.zeros(m.n_betas), "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, 0.0]},
+            "b": {"betas": beta, "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, 3.0]}}
+
+    def cost_for(frame):  # distance of (beta, tz) to a target state of that frame
+        target = {"a": (beta, 0.5), "b": (beta, 2.0)}[frame]
+
+        def cost(xs):
+            b, _, t = space.split(xs)
+            return np.sum(((b - target[0]) / m.beta_std) ** 2, axis=1) + (t[:, 2] - target[1]) ** 2 + 1.0
+        return cost
+
+    got = truth_cost_ratio(space, beta, frames + [{"frame": "c", "pose": np.zeros(m.n_dof), "translation": [0, 0, 0]}],
+                           fits, cost_for)
+    # a: the truth (beta, 0) costs 0.25 + 1, the fit (0, 0) n_betas * 0.25 + 0.25 + 1; b: both 1 + 1; c: no fit
+    np.testing.assert_allclose(got, [1.25 / (0.25 * m.n_betas + 1.25), 1.0])
