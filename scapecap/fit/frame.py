@@ -27,9 +27,10 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 That is one round (:func:`fit_round`); :func:`fit_frame` runs ``rounds`` of them, each from the
 best pose so far, keeps the lowest full-resolution cost, and last polishes that state with
 CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``), kept if the
-full-resolution cost goes down. The polish is there because the rounds end in kinks, not in
-minima: on two synthesized walks (8 frames) the true state (true pose, the truth's shape
-coefficients) cost 0.55-0.82 of the fitted one, and along the straight line from the fit to the
+full-resolution cost goes down; its shape coordinates bring the pose along so that the joints
+stay where they are (:func:`compensated_shape_basis`). The polish is there because the rounds
+end in kinks, not in minima: on two synthesized walks (8 frames) the true state (true pose, the
+truth's shape coefficients) cost 0.55-0.82 of the fitted one, and along the straight line from the fit to the
 truth the cost falls from the first step on (1 % per 1 % of the way, in the frame looked at),
 yet from the fit the pattern search stops after 2 % (474 evaluations): its coordinate moves go
 uphill. In that frame CMA-ES, which learns the joint moves of shape and pose, gained 7.5 % in
@@ -222,6 +223,23 @@ class FitConfig:
         medium level, most of a round at the coarse one); 2 rounds of 1,000
         and a polish of 2.0 measured 8.87 mm and 34 mm (seeds 0-2), a polish of 1.5 after rounds
         of 1,500 8.53 mm (seeds 0-1, against 9.12) in 1.25 x the time.
+    cma_compensate, cma_shape_scale : the polish's coordinates (:func:`compensated_shape_basis`):
+        a shape coordinate also moves the pose and T so that the joint centres stay where they
+        are, and its unit is ``cma_shape_scale`` times the pattern search's shape step (the pose
+        and T units stay those steps). The truths of the synthesized takes lie 2-4 prior stds out
+        on several shape coefficients, the fits within about 1.6: from the fit, a shape move alone
+        shifts the body in the images and goes uphill (at the true shape with the fitted pose
+        the cost was 1.0-2.8 x the fit's), while the true state cost 0.16-0.93 of the fit on three
+        of the four takes. On the same 4 takes (4 frames each: 3 walks, one take of varied poses)
+        x seeds 0-2, the compensated coordinates at 3 x the shape step lowered the mean surface
+        distance from 7.94 to 7.30 mm (lower in 11 of 12 runs; 8.17 against 8.14 in the other),
+        the joint error from 21.4 to 20.8 mm, the mean absolute height and arm span errors from
+        9.8 to 7.8 and 65 to 52 mm, and raised precision / recall from 95.5 / 95.6 to 95.6 / 96.3
+        %, at the same evaluations. The arm span got better on two takes (+109 -> +63 and
+        +64 -> +25 mm) and worse on the bench walk (-27 -> -58 mm), where the true state costs
+        about as much as the fit (0.94-1.03): there the silhouettes do not tell the shapes apart.
+        On seeds 0-1, the 3 x shape step alone measured 7.65 mm against 7.62 (arm span error 49 mm),
+        the compensated coordinates alone 7.41 mm (seed 0, against 7.56).
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -261,6 +279,8 @@ class FitConfig:
     polish: float = 1.5
     cma_sigma: float = 0.08
     cma_popsize: int = 12
+    cma_shape_scale: float = 3.0
+    cma_compensate: bool = True
 
 
 def search_scale(cameras, max_width: int) -> float:
@@ -471,6 +491,37 @@ def compensated_directions(model, space: BodySpace, x: np.ndarray, parts=(0,), a
             d[space.n_betas + comp] = c
             out.append(d)
     return np.array(out).reshape(-1, space.dim)
+
+
+def compensated_shape_basis(model, space: BodySpace, x: np.ndarray, scale: np.ndarray, active: np.ndarray,
+                            ridge: float = 1e-5, h: float = 0.1) -> np.ndarray | None:
+    """(n, n) basis of the polish's search coordinates (n = active dimensions, :func:`cma_search`):
+    the identity, except that a shape coordinate also moves the pose and T so that the named
+    joint centres (``model.joints_batch``) stay where they are, as far as they can (ridge least
+    squares, ``ridge`` m^2 per coordinate unit squared).
+
+    A shape change alone moves the body in the images (longer arms move the hands), so the
+    silhouette cost rises along it even towards a better shape; with the pose following, the
+    joint move is what the first covariance proposes. Coordinates are in ``scale`` units
+    (``x = x0 + scale * u``); the Jacobians are finite differences of ``h`` units. None when the
+    model has no ``joints_batch`` or no shape or pose dimension is active.
+    """
+    if not hasattr(model, "joints_batch"):
+        return None
+    idx = np.flatnonzero(active)
+    shape = np.isin(idx, np.flatnonzero(space.mask("shape")))
+    if not shape.any() or shape.all():
+        return None
+    xs = np.repeat(np.asarray(x, np.float64)[None], len(idx) + 1, axis=0)
+    xs[1 + np.arange(len(idx)), idx] += h * np.asarray(scale, np.float64)[idx]
+    b, p, t = space.split(xs)
+    j = np.asarray(model.joints_batch(b, p, t), dtype=np.float64).reshape(len(xs), -1)
+    jac = ((j[1:] - j[0]) / h).T  # (3J, n): joint metres per coordinate unit
+    A, G = jac[:, ~shape], jac[:, shape]
+    comp = -np.linalg.solve(A.T @ A + ridge * np.eye(A.shape[1]), A.T @ G)  # (n_rest, n_shape)
+    out = np.eye(len(idx))
+    out[np.ix_(~shape, shape)] = comp
+    return out
 
 
 def _swap_sides(names) -> np.ndarray:
@@ -850,8 +901,11 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         fns, liks = level_costs(model, likelihoods, space)
         c1 = float(fns[1](x[None])[0])
         active = space.free(beta is not None)
-        rr = cma_search(fns[1], x, c1, refine_steps(space), space.lower, space.upper, n_polish, rng,
-                        sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress)
+        scale = refine_steps(space) * np.where(space.mask("shape"), config.cma_shape_scale, 1.0)
+        basis = compensated_shape_basis(model, space, x, scale, active) if config.cma_compensate else None
+        rr = cma_search(fns[1], x, c1, scale, space.lower, space.upper, n_polish, rng,
+                        sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress,
+                        basis=basis)
         history.append([spent + 1, c1, 1])
         history.extend([spent + 1 + e, float(c), 1] for e, c in rr.history)
         spent += 1 + rr.evaluations

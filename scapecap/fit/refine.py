@@ -126,7 +126,7 @@ def pattern_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float
 def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, scale, lower, upper,
                max_evaluations: int, rng: np.random.Generator, sigma: float = 0.08, popsize: int = 12,
                active=None, min_gain_per_evaluation: float = 0.0, window: int = 6,
-               progress: Callable[[int], None] | None = None) -> RefineResult:
+               progress: Callable[[int], None] | None = None, basis=None) -> RefineResult:
     """Minimize ``cost_fn`` locally from ``x0`` by CMA-ES (Hansen's (mu/mu_w, lambda) rules, full
     covariance) in the coordinates ``u = (x - x0) / scale`` of the ``active`` dimensions.
 
@@ -148,6 +148,9 @@ def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, sc
     min_gain_per_evaluation : float, stop when the last ``window`` generations lowered the best
         cost by less than this per evaluation.
     window : int, generations of that check.
+    basis : (n, n) invertible matrix over the active dimensions, or None (the identity): the search
+        coordinates z give ``u = basis @ z`` (so ``x = x0 + scale * u``), a first covariance along
+        known joint moves (:func:`scapecap.fit.frame.compensated_shape_basis`).
 
     Returns
     -------
@@ -165,6 +168,9 @@ def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, sc
     lo = np.broadcast_to(np.asarray(lower, dtype=np.float64), (d,))[idx]
     hi = np.broadcast_to(np.asarray(upper, dtype=np.float64), (d,))[idx]
     base = x0[idx]
+    if basis is not None:
+        M = np.asarray(basis, dtype=np.float64).reshape(n, n)
+        M_inv = np.linalg.inv(M)
     mu = lam // 2
     w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
     w /= w.sum()
@@ -182,8 +188,11 @@ def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, sc
     evaluations, history, stopped, g = 0, [], "budget", 0
     while evaluations + lam <= max_evaluations:
         y = rng.standard_normal((lam, n)) @ (B * D).T
-        pts = np.clip(base + (m + sig * y) * sc, lo, hi)
+        z = m + sig * y
+        pts = np.clip(base + (z if basis is None else z @ M.T) * sc, lo, hi)
         u = (pts - base) / sc  # the clipped samples' coordinates
+        if basis is not None:
+            u = u @ M_inv.T
         cand = np.repeat(x0[None], lam, axis=0)
         cand[:, idx] = pts
         c = np.asarray(cost_fn(cand), dtype=np.float64)

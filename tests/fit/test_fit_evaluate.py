@@ -90,7 +90,8 @@ def test_truth_cost_ratio_compares_the_true_state_with_the_fit(scape):
     m = scape
     space = body_space(m)
     beta = 0.5 * m.beta_std
-    frames = [{"frame": f, "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, t]} for f, t in (("a", 0.0), ("b", 1.0))]
+    frames = [{"frame": f, "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, t]}
+              for f, t in (("a", 0.0), ("b", 1.0))]
     fits = {"a": {"betas": np.zeros(m.n_betas), "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, 0.0]},
             "b": {"betas": beta, "pose": np.zeros(m.n_dof), "translation": [0.0, 0.0, 3.0]}}
 

@@ -338,3 +338,28 @@ def test_polish_after_the_rounds_only_ever_lowers_the_cost_and_keeps_a_fixed_sha
     beta = np.array([0.5, -0.5])
     fixed = fit_frame(model, liks, start, TRUE_T, np.random.default_rng(0), replace(cfg, polish=0.24), beta=beta)
     np.testing.assert_array_equal(fixed.record["betas"], beta)
+
+
+def test_compensated_shape_basis_keeps_the_joints_nearer_than_the_shape_alone(scape):
+    from scapecap.fit.frame import compensated_shape_basis, refine_steps
+
+    space = body_space(scape)
+    x = _walking_state(space)
+    sc = refine_steps(space)
+    act = np.ones(space.dim, bool)
+    M = compensated_shape_basis(scape, space, x, sc, act)
+    nb = space.n_betas
+    np.testing.assert_array_equal(M[:, nb:], np.eye(space.dim)[:, nb:])  # pose and T coordinates as they were
+    np.testing.assert_array_equal(M[:nb, :nb], np.eye(nb))  # a shape coordinate moves its own beta only
+
+    def joints(xs):
+        return scape.joints_batch(*space.split(np.atleast_2d(xs)))
+
+    j0 = joints(x)[0]
+    raw = np.repeat(x[None], nb, 0) + np.eye(space.dim)[:nb] * 4 * sc  # 1 prior std of each beta alone
+    comp = x[None] + 4 * (M[:, :nb] * sc[:, None]).T  # the same with the pose and T following
+    moved_raw = np.linalg.norm(joints(raw) - j0, axis=-1).mean(axis=1)
+    moved_comp = np.linalg.norm(joints(comp) - j0, axis=-1).mean(axis=1)
+    assert np.all(moved_comp <= moved_raw + 1e-4) and moved_comp.sum() < 0.7 * moved_raw.sum()
+    fixed = space.free(True)  # --shared-shape: no shape coordinate, no basis
+    assert compensated_shape_basis(scape, space, x, sc, fixed) is None

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from scapecap.fit.refine import cma_search, pattern_search
 
@@ -78,3 +79,27 @@ def test_cma_search_stops_when_gain_per_evaluation_is_low():
     r = cma_search(cost, x0, float(cost(x0)[0]), np.full(3, 0.01), -np.ones(3), np.ones(3), 1000,
                    np.random.default_rng(0), popsize=8, min_gain_per_evaluation=1.0, window=3)
     assert r.stopped == "slow" and r.evaluations == 24
+
+
+def test_cma_search_basis_identity_is_the_plain_search_and_a_basis_couples_the_moves():
+    seen = []
+
+    def valley(xs):  # lowest at (0.5, 0.5): (x0 + x1 - 1)^2 + 400 (x0 - x1)^2
+        xs = np.atleast_2d(xs)
+        seen.append(xs.copy())
+        return (xs[:, 0] + xs[:, 1] - 1.0) ** 2 + 400.0 * (xs[:, 0] - xs[:, 1]) ** 2
+
+    x0, lo, hi, sc = np.zeros(2), -np.ones(2), np.ones(2), np.full(2, 0.05)
+    plain = cma_search(valley, x0, 1.0, sc, lo, hi, 48, np.random.default_rng(4), sigma=0.5, popsize=8)
+    same = cma_search(valley, x0, 1.0, sc, lo, hi, 48, np.random.default_rng(4), sigma=0.5, popsize=8,
+                      basis=np.eye(2))
+    np.testing.assert_allclose(same.x, plain.x, atol=1e-12)
+    assert same.cost == pytest.approx(plain.cost, abs=1e-12)
+    seen.clear()
+    # the first coordinate moves both dimensions together, the second x1 by a thousandth as much
+    along = cma_search(valley, x0, 1.0, sc, lo, hi, 96, np.random.default_rng(4), sigma=0.5, popsize=8,
+                       basis=np.array([[1.0, 0.0], [1.0, 1e-3]]))
+    pts = np.concatenate(seen)
+    assert np.abs(pts[:, 0] - pts[:, 1]).max() < 0.05 * np.abs(pts[:, 0]).max()  # samples along the valley
+    assert along.cost < 0.5 and np.abs(along.x[0] - along.x[1]) < 0.01
+    assert np.all(along.x >= lo) and np.all(along.x <= hi)
