@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
-import click
+import os
 
-from scapecap.fit.frame import FitConfig
+#: BLAS threads the fit runs with, set before numpy loads: with the machine's default (2 on these
+#: machines) the same seed gave a different fit than with 1 (the demo's first frame: final cost
+#: 2.010e-6 against 1.952e-6), so ``OMP_NUM_THREADS`` in a studio's environment would change the
+#: result. The fit's parallelism is ``--jobs`` (processes); its matrices are small.
+BLAS_THREADS = "1"
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_name] = BLAS_THREADS
+
+import click  # noqa: E402 - after the thread settings
+
+from scapecap.fit.frame import FitConfig  # noqa: E402
 
 
 @click.command("fit")

@@ -1,4 +1,5 @@
 import json
+import os
 
 import numpy as np
 import pytest
@@ -96,13 +97,32 @@ def test_same_seed_same_result_in_separate_processes(tmp_path):
     root = Path(__file__).resolve().parents[2]
     code = "from scapecap.fit.cli import command; command()"
     recs = []
-    for out in ("a", "b", "c"):
+    for out, threads in (("a", None), ("b", "2"), ("c", "1")):  # a studio's OMP_NUM_THREADS does not matter
+        env = dict(os.environ)
+        env.pop("OMP_NUM_THREADS", None)
+        if threads:
+            env["OMP_NUM_THREADS"] = threads
         subprocess.run([sys.executable, "-c", code, str(take), "-o", str(tmp_path / out), "--seed", "3", *ARGS],
-                       check=True, cwd=root, capture_output=True)
+                       check=True, cwd=root, capture_output=True, env=env)
         recs.append(json.loads((tmp_path / out / "fit" / "000000.json").read_text()))
     for r in recs[1:]:
         assert r["pose"] == recs[0]["pose"] and r["betas"] == recs[0]["betas"]
         assert r["cost"] == recs[0]["cost"] and r["history"] == recs[0]["history"]
+
+
+def test_the_fit_command_pins_the_blas_threads_before_numpy_loads():
+    """The same seed gave different fits with 1 and 2 BLAS threads (see ``scapecap.fit.cli``)."""
+    import subprocess
+    import sys
+
+    code = ("import os, sys; import scapecap.fit.cli; "
+            "print(os.environ['OMP_NUM_THREADS'], os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules)")
+    env = dict(os.environ, OMP_NUM_THREADS="4", OPENBLAS_NUM_THREADS="4")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env).stdout
+    assert out.split() == ["1", "1", "True"]
+    numpy_first = subprocess.run([sys.executable, "-c", "import scapecap.cli, sys; print('numpy' in sys.modules)"],
+                                 check=True, capture_output=True, text=True).stdout
+    assert numpy_first.strip() == "False"  # the CLI group loads numpy only with the stage's module
 
 
 def test_search_scale_caps_the_search_width(tmp_path):
