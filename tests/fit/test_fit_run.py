@@ -98,8 +98,8 @@ def test_same_seed_same_result_in_separate_processes(tmp_path):
     code = "from scapecap.fit.cli import command; command()"
     recs = []
     for out, threads in (("a", None), ("b", "2"), ("c", "1")):  # a studio's OMP_NUM_THREADS does not matter
-        env = dict(os.environ)
-        env.pop("OMP_NUM_THREADS", None)
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
         if threads:
             env["OMP_NUM_THREADS"] = threads
         subprocess.run([sys.executable, "-c", code, str(take), "-o", str(tmp_path / out), "--seed", "3", *ARGS],
