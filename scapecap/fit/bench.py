@@ -122,7 +122,8 @@ def floor_rows(take: Path, out: Path) -> list[dict]:
     fitter = FrameFitter(take, 4, None, None)
     model, config = fitter.model, FitConfig()
     space = body_space(model)
-    start = np.mean([read_json(p)["betas"] for p in sorted((out / "fit").glob("*.json"))], axis=0)
+    fits = {p.stem: read_json(p) for p in sorted((out / "fit").glob("*.json"))}
+    start = np.mean([r["betas"] for r in fits.values()], axis=0)
     beta = project_tpose(model, read_ply(take / "truth" / "tpose.ply")[0], start)
     frames = subject["frames"]
 
@@ -130,7 +131,6 @@ def floor_rows(take: Path, out: Path) -> list[dict]:
         return batch_cost(model, fitter.likelihoods(fitter.take.read_masks(frame), config)[-1], space)
 
     floor = model_floor(model, beta, frames, cost_for)
-    fits = {p.stem: read_json(p) for p in sorted((out / "fit").glob("*.json"))}
     ratio = truth_cost_ratio(space, beta, frames, fits, cost_for)
     dist = []
     for f in frames:

@@ -30,11 +30,11 @@ CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``)
 full-resolution cost goes down; its shape coordinates bring the pose along so that the joints
 stay where they are (:func:`compensated_shape_basis`). The polish is there because the rounds
 end in kinks, not in minima: on two synthesized walks (8 frames) the true state (true pose, the
-truth's shape coefficients) cost 0.55-0.82 of the fitted one, and along the straight line from the fit to the
-truth the cost falls from the first step on (1 % per 1 % of the way, in the frame looked at),
-yet from the fit the pattern search stops after 2 % (474 evaluations): its coordinate moves go
-uphill. In that frame CMA-ES, which learns the joint moves of shape and pose, gained 7.5 % in
-372 evaluations and 15 % in 744.
+truth's shape coefficients) cost 0.55-0.82 of the fitted one, and along the straight line from
+the fit to the truth the cost falls from the first step on (1 % per 1 % of the way, in the frame
+looked at), yet from the fit the pattern search stops after 2 % (474 evaluations): its
+coordinate moves go uphill. In that frame CMA-ES, which learns the joint moves of shape and
+pose, gained 7.5 % in 372 evaluations and 15 % in 744.
 The low-resolution model's shape coefficients are mapped from the full model's
 (:func:`lowres_beta_map`), since the two shape spaces are learned apart.
 The full mesh costs about 8x the decimated one to render on a CPU (triangle-bound), so the
@@ -239,7 +239,8 @@ class FitConfig:
         +64 -> +25 mm) and worse on the bench walk (-27 -> -58 mm), where the true state costs
         about as much as the fit (0.94-1.03): there the silhouettes do not tell the shapes apart.
         On seeds 0-1, the 3 x shape step alone measured 7.65 mm against 7.62 (arm span error 49 mm),
-        the compensated coordinates alone 7.41 mm (seed 0, against 7.56).
+        the compensated coordinates alone 7.41 mm (seed 0, against 7.56), and the compensated
+        coordinates at 2 x the shape step 7.21 mm (against 6.97 at 3 x).
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better

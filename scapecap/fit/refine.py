@@ -128,7 +128,8 @@ def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, sc
                active=None, min_gain_per_evaluation: float = 0.0, window: int = 6,
                progress: Callable[[int], None] | None = None, basis=None) -> RefineResult:
     """Minimize ``cost_fn`` locally from ``x0`` by CMA-ES (Hansen's (mu/mu_w, lambda) rules, full
-    covariance) in the coordinates ``u = (x - x0) / scale`` of the ``active`` dimensions.
+    covariance) in the coordinates ``u = (x - x0) / scale`` of the ``active`` dimensions (or in
+    ``z`` with ``u = basis @ z``, see ``basis``).
 
     Unlike the pattern search it learns the directions in which the dimensions must move
     together: the silhouette cost has kinks along the ridges where a model edge sits on an image
@@ -192,7 +193,7 @@ def cma_search(cost_fn: Callable[[np.ndarray], np.ndarray], x0, cost0: float, sc
         pts = np.clip(base + (z if basis is None else z @ M.T) * sc, lo, hi)
         u = (pts - base) / sc  # the clipped samples' coordinates
         if basis is not None:
-            u = u @ M_inv.T
+            u = u @ M_inv.T  # ... in z
         cand = np.repeat(x0[None], lam, axis=0)
         cand[:, idx] = pts
         c = np.asarray(cost_fn(cand), dtype=np.float64)
