@@ -33,6 +33,8 @@ from scapecap.fit.frame import FitConfig  # noqa: E402
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
 @click.option("--polish", type=click.FloatRange(min=0), default=FitConfig.polish, show_default=True,
               help="CMA-ES polish of the best round, evaluations as a fraction of --evaluations (0: off).")
+@click.option("--contour", type=click.IntRange(min=0), default=FitConfig.contour_iterations, show_default=True,
+              help="Levenberg-Marquardt iterations on the silhouette contours after the rounds (0: off).")
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
               help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
 @click.option("--max-width", type=click.IntRange(min=0), default=FitConfig.max_width, show_default=True,
@@ -44,8 +46,8 @@ from scapecap.fit.frame import FitConfig  # noqa: E402
               help="SCAPE model file (default: the embedded model).")
 @click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
               help="Initial poses (default: TAKE/track/cylinders.json).")
-def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, polish, a, max_width,
-            shared_shape, no_refine, force, model_path, track_path):
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, polish, contour, a,
+            max_width, shared_shape, no_refine, force, model_path, track_path):
     """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
 
     Writes out/fit/<frame>.json and .ply, out/overlays/<frame>.jpg, out/convergence.png and
@@ -56,7 +58,7 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
     from scapecap.fit.run import fit_take, summary_table
 
     config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, polish=polish, refine=not no_refine,
-                       a=a, max_width=max_width)
+                       a=a, max_width=max_width, contour_iterations=contour)
     bar = tqdm(desc="fit", unit="frame", leave=True, delay=1.0)  # no bar for an input error at once
 
     def on_frame(frame, rec, err):

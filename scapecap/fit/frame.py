@@ -25,8 +25,11 @@ pose and the mean shape (beta = 0), and runs in partitions (:func:`default_stage
 
 (``pose_first=False`` gives the older order: ``shape+torso``, ``limbs``, ``all``, ``fine``.)
 That is one round (:func:`fit_round`); :func:`fit_frame` runs ``rounds`` of them, each from the
-best pose so far, keeps the lowest full-resolution cost, and last polishes that state with
-CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``), kept if the
+best pose so far, keeps the lowest full-resolution cost, moves that state by Levenberg-Marquardt
+steps on the distances between the model's and the image's silhouette contours
+(:func:`contour_refine_state`, :mod:`scapecap.fit.contour`: the step that finds the narrow valleys
+of shape and pose together, which on the synthesized walks halved the cost), and last polishes
+it with CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``), kept if the
 full-resolution cost goes down; its shape coordinates bring the pose along so that the joints
 stay where they are (:func:`compensated_shape_basis`). The polish is there because the rounds
 end in kinks, not in minima: on two synthesized walks (8 frames) the true state (true pose, the
@@ -241,6 +244,22 @@ class FitConfig:
         On seeds 0-1, the 3 x shape step alone measured 7.65 mm against 7.62 (arm span error 49 mm),
         the compensated coordinates alone 7.41 mm (seed 0, against 7.56), and the compensated
         coordinates at 2 x the shape step 7.21 mm (against 6.97 at 3 x).
+    contour_iterations, contour_prior : Levenberg-Marquardt iterations on the silhouette contours
+        after the rounds, before the CMA-ES polish (:func:`contour_refine_state`,
+        :mod:`scapecap.fit.contour`; 0: off), and the weight of its shape prior (squared pixels
+        per squared prior std). Each iteration costs one render, 3 cost evaluations and the
+        meshes of a finite-difference Jacobian; it stops after 3 iterations without a gain. On 3
+        synthesized walks (4 frames, 640x480, seed 0), after the rounds it lowered the cost to
+        0.36-0.61 of theirs in 44-80 evaluations (below the cost of the projected true state,
+        0.42-1.6 of theirs), and with the polish after it the mean surface distance went from
+        5.27 / 5.44 / 5.30 to 2.78 / 2.86 / 3.38 mm, the height error from +13 / +17 / +1 to
+        +4 / +2 / -1 mm, the arm span error from -42 / +49 / +53 to 0 / +19 / +22 mm and precision /
+        recall from 96.4 / 96.8 to 98.0 / 98.7 % (means over the walks). A prior weight of 0
+        measured 2.96 / 2.86 / 3.33 mm and arm span +3 / +21 / +17 mm, 10 and 100 moved the arm
+        span to -6 / +35 / +37 and -27 / +58 / +56 mm; without the polish (twice as fast) 3.03 /
+        3.17 / 3.35 mm and +6 / +34 / +24 mm. On a take whose track was far off (a pose take with
+        cylinder precision / recall 75 / 72 %) it changed little (23.2 against 24.5 mm): a local
+        method, it needs the rounds to find the pose first.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -282,6 +301,8 @@ class FitConfig:
     cma_popsize: int = 12
     cma_shape_scale: float = 3.0
     cma_compensate: bool = True
+    contour_iterations: int = 20
+    contour_prior: float = 1.0
 
 
 def search_scale(cameras, max_width: int) -> float:
@@ -898,29 +919,50 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     rec = dict(best.record)
     x, verts = best.x, best.vertices
     n_polish = int(round(config.polish * config.evaluations))
-    if n_polish > 0:
+    n_contour = int(config.contour_iterations)
+    if n_polish > 0 or n_contour > 0:
         fns, liks = level_costs(model, likelihoods, space)
         c1 = float(fns[1](x[None])[0])
+        history.append([spent + 1, c1, 1])
+        spent += 1
         active = space.free(beta is not None)
         scale = refine_steps(space) * np.where(space.mask("shape"), config.cma_shape_scale, 1.0)
-        basis = compensated_shape_basis(model, space, x, scale, active) if config.cma_compensate else None
-        rr = cma_search(fns[1], x, c1, scale, space.lower, space.upper, n_polish, rng,
-                        sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress,
-                        basis=basis)
-        history.append([spent + 1, c1, 1])
-        history.extend([spent + 1 + e, float(c), 1] for e, c in rr.history)
-        spent += 1 + rr.evaluations
-        polish = {"evaluations": rr.evaluations + 1, "kept": False, "gain": float(c1 - rr.cost)}
-        if rr.cost < c1:
-            cf = float(fns[2](rr.x[None])[0])
+        xc, cc = x, c1
+        if n_contour > 0:
+            cr = contour_refine_state(model, liks[1], liks[2], space, fns[1], xc, cc, scale, active, n_contour,
+                                      config.contour_prior, progress=progress)
+            if cr is not None:
+                history.extend([spent + e, float(c), 1] for e, c in cr.history)
+                spent += cr.evaluations
+                rec["contour"] = {"evaluations": cr.evaluations, "iterations": cr.iterations,
+                                  "gain": float(cc - cr.cost)}
+                xc, cc = cr.x, cr.cost
+        if n_polish > 0:
+            basis = compensated_shape_basis(model, space, xc, scale, active) if config.cma_compensate else None
+            rr = cma_search(fns[1], xc, cc, scale, space.lower, space.upper, n_polish, rng,
+                            sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress,
+                            basis=basis)
+            history.extend([spent + e, float(c), 1] for e, c in rr.history)
+            spent += rr.evaluations
+            rec["polish"] = {"evaluations": rr.evaluations, "gain": float(cc - rr.cost)}
+            xc, cc = rr.x, rr.cost
+        kept = False
+        if cc < c1:
+            cf = float(fns[2](xc[None])[0])
             spent += 1
-            polish["evaluations"] += 1
             history.append([spent, cf, 2])
             if cf < rec["cost"]:
-                verts, state = state_record(model, liks[2], space, rr.x, cf)
+                verts, state = state_record(model, liks[2], space, xc, cf)
                 rec.update(state)
-                x, polish["kept"] = rr.x, True
-        rec["polish"] = polish
+                x, kept = xc, True
+        # the block's scoring evaluations (the medium cost first, the full-resolution check) go
+        # to the polish's count, or to the contour refinement's without a polish
+        last = "polish" if "polish" in rec else "contour"
+        if last in rec:
+            rec[last]["evaluations"] += 1 + int(cc < c1)
+        for key in ("contour", "polish"):
+            if key in rec:
+                rec[key]["kept"] = kept
     rec.update(init_cost=first_init, evaluations=spent, seconds=float(time.perf_counter() - t0), history=history,
                rounds=rounds)
     return FrameFit(x=x, vertices=verts, record=rec)
@@ -946,6 +988,37 @@ def level_costs(model, likelihoods: Sequence, space: BodySpace) -> tuple[list, l
         use_low = low is not None and k < 2 and liks[k] is not liks[2]
         fns.append(batch_cost(low if use_low else model, liks[k], space, beta_map=bmap if use_low else None))
     return fns, liks
+
+
+def contour_refine_state(model, likelihood, fine_likelihood, space: BodySpace, cost_fn, x: np.ndarray, cost: float,
+                         scale: np.ndarray, active: np.ndarray, iterations: int, prior_weight: float = 1.0,
+                         progress=None):
+    """:func:`scapecap.fit.contour.contour_refine` of state ``x`` (D,) at ``likelihood``'s level
+    (``cost_fn``, its batch cost, as :func:`level_costs` builds it: the low-resolution mesh unless
+    ``likelihood`` is ``fine_likelihood``), in ``scale`` units over the ``active`` dims, with the
+    shape prior N(0, beta_std^2) at ``prior_weight`` squared pixels per squared std.
+
+    None when the likelihood offers no observed silhouettes and renderer to work with
+    (``observed`` and ``render``, as :class:`scapecap.render.cost.Likelihood`).
+    """
+    from scapecap.fit.contour import contour_refine, view_data
+
+    observed = getattr(likelihood, "observed", None)
+    if observed is None or not hasattr(likelihood, "render") or iterations <= 0:
+        return None
+    low = getattr(model, "lowres", None)
+    use_low = low is not None and likelihood is not fine_likelihood
+    bmap = lowres_beta_map(model) if use_low else None
+    mesh_model = low if use_low else model
+
+    def meshes(xs):  # (N, D) -> (N, V, 3), the meshes cost_fn draws
+        b, p, t = space.split(np.atleast_2d(xs))
+        return mesh_model.meshes(b if bmap is None else b @ bmap.T, p, t)
+
+    views = [view_data(observed.cameras[i], observed.masks[i]) for i in likelihood.views]
+    prior_std = np.concatenate([space.beta_std, np.full(space.dim - space.n_betas, np.inf)])
+    return contour_refine(cost_fn, meshes, likelihood.render, views, x, cost, scale, space.lower, space.upper, active,
+                          iterations=iterations, prior_std=prior_std, prior_weight=prior_weight, progress=progress)
 
 
 def state_record(model, likelihood, space: BodySpace, x: np.ndarray, cost: float) -> tuple[np.ndarray, dict]:

@@ -44,7 +44,7 @@ def test_body_space_layout_and_groups():
 
 def test_fit_improves_cost_from_perturbed_start_and_is_deterministic(setup):
     model, liks = setup
-    cfg = FitConfig(evaluations=300, particles=20, rounds=3, polish=0.0)  # the polish: its own test
+    cfg = FitConfig(evaluations=300, particles=20, rounds=3, polish=0.0, contour_iterations=0)  # their own tests
     start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
     a = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(5), cfg, frame="f")
     rec = a.record
@@ -316,7 +316,7 @@ def test_arm_scan_brings_back_a_forearm_left_in_the_wrong_place(scape, scape_fra
 
 def test_polish_after_the_rounds_only_ever_lowers_the_cost_and_keeps_a_fixed_shape(setup):
     model, liks = setup
-    cfg = FitConfig(evaluations=200, particles=20, rounds=2, polish=0.0)
+    cfg = FitConfig(evaluations=200, particles=20, rounds=2, polish=0.0, contour_iterations=0)
     start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
     plain = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), cfg)
     pol = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), replace(cfg, polish=0.48))
