@@ -259,7 +259,11 @@ class FitConfig:
         span to -6 / +35 / +37 and -27 / +58 / +56 mm; without the polish (twice as fast) 3.03 /
         3.17 / 3.35 mm and +6 / +34 / +24 mm. On a take whose track was far off (a pose take with
         cylinder precision / recall 75 / 72 %) it changed little (23.2 against 24.5 mm): a local
-        method, it needs the rounds to find the pose first.
+        method, it needs the rounds to find the pose first. ``contour_twin``: the front/back twin
+        of the rounds' result (:func:`twin_state`) takes the same steps too, and the lower cost
+        goes on; on that take it picked the twin in 2 of the 4 frames, and the mean surface
+        distance fell from 23.2 to 17.9 mm, the joint error from 201 to 100 mm (on a walk it
+        picked none, for 1 s more per take of 4 frames).
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -303,6 +307,7 @@ class FitConfig:
     cma_compensate: bool = True
     contour_iterations: int = 20
     contour_prior: float = 1.0
+    contour_twin: bool = True
 
 
 def search_scale(cameras, max_width: int) -> float:
@@ -935,8 +940,21 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                 history.extend([spent + e, float(c), 1] for e, c in cr.history)
                 spent += cr.evaluations
                 rec["contour"] = {"evaluations": cr.evaluations, "iterations": cr.iterations,
-                                  "gain": float(cc - cr.cost)}
+                                  "gain": float(cc - cr.cost), "twin": False}
                 xc, cc = cr.x, cr.cost
+                tw = twin_state(model, space, x) if config.contour_twin else None
+                if tw is not None:  # the front/back twin of the rounds' result, through the same steps
+                    tw = np.clip(tw, space.lower, space.upper)
+                    ct = float(fns[1](tw[None])[0])
+                    tr = contour_refine_state(model, liks[1], liks[2], space, fns[1], tw, ct, scale, active,
+                                              n_contour, config.contour_prior, progress=progress)
+                    spent += 1 + tr.evaluations
+                    rec["contour"]["evaluations"] += 1 + tr.evaluations
+                    if tr.cost < cc:
+                        history.extend([spent - tr.evaluations + e, float(c), 1] for e, c in tr.history
+                                       if c < cc)
+                        rec["contour"].update(gain=float(c1 - tr.cost), twin=True)
+                        xc, cc = tr.x, tr.cost
         if n_polish > 0:
             basis = compensated_shape_basis(model, space, xc, scale, active) if config.cma_compensate else None
             rr = cma_search(fns[1], xc, cc, scale, space.lower, space.upper, n_polish, rng,

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -145,8 +147,28 @@ def test_fit_frame_records_the_contour_refinement_and_only_keeps_it_when_it_pays
     assert "contour" not in plain.record and rec["contour"]["iterations"] <= 8
     assert rec["cost"] <= plain.record["cost"] and rec["contour"]["kept"] == (rec["cost"] < plain.record["cost"])
     assert rec["evaluations"] == plain.record["evaluations"] + rec["contour"]["evaluations"]
+    assert rec["contour"]["twin"] is False  # the toy model has no twin (not on the body skeleton)
     space = body_space(model)
     fine = batch_cost(model, liks[1], space)
     assert rec["cost"] == pytest.approx(float(fine(ctr.x[None])[0]))
     for lk in liks:
         lk.release()
+
+
+def test_fit_frame_takes_the_front_back_twin_when_its_contour_steps_end_lower(scape, scape_truth):
+    """Rounds that end facing backwards (a budget too small to turn round): the twin of their
+    result, after the contour steps, wins and faces the right way."""
+    from scapecap.body import skeleton as sk
+    from scapecap.fit.frame import twin_state
+
+    space, x, liks = scape_truth
+    _, pf, tf = space.split(twin_state(scape, space, x))
+    cfg = FitConfig(evaluations=60, particles=10, rounds=1, polish=0.0, twin=False, scans=0, scan_arms=False,
+                    shape_grid=0, contour_iterations=10)
+    res = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), cfg)
+    k = sk.pose_index("root_twist")
+    p = space.split(x)[1]
+    assert res.record["contour"]["twin"] is True
+    assert np.cos(space.split(res.x)[1][k] - p[k]) > np.cos(0.3)
+    off = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), replace(cfg, contour_twin=False))
+    assert off.record["contour"]["twin"] is False and np.cos(space.split(off.x)[1][k] - p[k]) < 0
