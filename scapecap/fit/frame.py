@@ -195,7 +195,12 @@ class FitConfig:
         had a forearm wrong (a walk, the poses take; seed 0) the surface distance went from 14.1
         to 11.5 and from 13.5 to 12.2 mm, the joint error from 46 to 35 and from 50 to 37 mm; on
         two walks without it, 8.4 -> 8.4 and 7.1 -> 7.2 mm. Out of the next stage's budget, and in
-        every round, it cost those walks 7-12 % in final cost.
+        every round, it cost those walks 7-12 % in final cost. ``scan_legs`` does the same for
+        each leg over :data:`LEG_GRID` (hip flexion and abduction, knee; 27 evaluations a leg): on
+        the poses take with a poor track (seed 0) it found a leg lifted and bent that the track
+        had hanging, and the mean surface distance went from 17.9 to 14.3 mm, the joint error from
+        100 to 71 mm, precision / recall from 89.2 / 90.9 to 92.6 / 94.4 %; on three walks it
+        changed nothing (no leg candidate won).
     rounds : searches per frame (:func:`fit_frame`), each from the best pose and translation so
         far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
@@ -299,6 +304,7 @@ class FitConfig:
     scan_before: str = "all"
     scan_lengths: bool = True
     scan_arms: bool = True
+    scan_legs: bool = True
     rounds: int = 2
     polish: float = 1.5
     cma_sigma: float = 0.08
@@ -697,6 +703,8 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
 
 #: grid of :func:`arm_candidates`, radians (A-pose = 0: shoulder flex forward, abd sideways up)
 ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 0.8), "elbow_flex": (-0.2, 0.6, 1.4)}
+#: The same for each leg (``scan_legs``): a leg kicked or lifted that the tracker left hanging.
+LEG_GRID = {"hip_flex": (-0.3, 0.3, 0.9), "hip_abd": (-0.1, 0.3, 0.7), "knee_flex": (0.0, 0.7, 1.4)}
 
 
 def arm_candidates(model, space: BodySpace, x: np.ndarray, grid=None) -> list:
@@ -824,18 +832,25 @@ def chain_scans(cost_fn, model, space: BodySpace, x: np.ndarray, cost: float, sw
     return x, cost, evals, hist
 
 
-def arm_scan(cost_fn, check_fn, model, space: BodySpace, x: np.ndarray, cost: float, progress=None
-             ) -> tuple[np.ndarray, float, int, list]:
+def arm_scan(cost_fn, check_fn, model, space: BodySpace, x: np.ndarray, cost: float, progress=None,
+             grids=None) -> tuple[np.ndarray, float, int, list]:
     """For each arm the best of :func:`arm_candidates` under the batch ``cost_fn``, kept where it
     lowers ``cost`` and ``check_fn`` (a finer level) agrees that it beats the current state (the
     coarse level alone takes an arm folded against the torso for a better one too often).
+    ``grids``: the grids to scan, one limb pair each (default ``(ARM_GRID,)``; add ``LEG_GRID``
+    for the legs).
 
     Returns (x (D,), cost under cost_fn, evaluations of both functions, history [(evaluations,
     best cost)]).
     """
     x, cost = np.array(x, dtype=np.float64), float(cost)
     evals, hist = 0, []
-    for cand in arm_candidates(model, space, x):
+    limbs = [(g, side) for g in (grids if grids is not None else (ARM_GRID,)) for side in (0, 1)]
+    for grid, side in limbs:
+        found = arm_candidates(model, space, x, grid)
+        if side >= len(found):
+            continue
+        cand = found[side]
         e0 = evals
         c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
         evals += len(cand)
@@ -1134,8 +1149,9 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         r0 = search(x0, stages[:k])
         xs, cs = r0.best, r0.cost
         if config.scan_arms:  # on top of the budget (out of the next stage it cost more than it won)
+            grids = (ARM_GRID, LEG_GRID) if config.scan_legs else (ARM_GRID,)
             xs, cs, na, hist = arm_scan(cost_fns[r0.level], cost_fns[min(r0.level + 1, 2)], model, space, xs, cs,
-                                        progress)
+                                        progress, grids)
             history.extend([extra + e, c, r0.level] for e, c in hist)
             extra += na
         x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, xs, cs, config.scans,

@@ -314,6 +314,35 @@ def test_arm_scan_brings_back_a_forearm_left_in_the_wrong_place(scape, scape_fra
     np.testing.assert_array_equal(xr, x)
 
 
+def test_leg_grid_lifts_a_leg_the_tracker_left_hanging(scape):
+    """The observed body stands on one leg with the other lifted forward and bent (a pose take):
+    from the state with that leg hanging, the leg grid (``arm_scan`` with ``LEG_GRID``) finds it
+    (the arm grid alone does not)."""
+    from scapecap.fit.frame import ARM_GRID, LEG_GRID, arm_scan, batch_cost, lowres_beta_map
+
+    space = body_space(scape)
+    names = list(space.names)
+    x = _walking_state(space)
+    x[names.index("l_hip_flex")], x[names.index("l_knee_flex")] = 0.9, 1.3
+    cams = ring_cameras(4, (200, 150), radius_m=3.5)
+    r = SilhouetteRenderer(cams, scape.faces)
+    masks = r.render(scape.mesh(*space.split(x)))
+    r.release()
+    liks = [Likelihood(cams, masks, scape.lowres.faces, s, a=0.5) for s in (0.5, 1.0)]
+    cost = batch_cost(scape.lowres, liks[0], space, beta_map=lowres_beta_map(scape))
+    check = batch_cost(scape.lowres, liks[1], space, beta_map=lowres_beta_map(scape))
+    hanging = x.copy()
+    hanging[names.index("l_hip_flex")], hanging[names.index("l_knee_flex")] = 0.0, 0.1
+    c0 = float(cost(hanging[None])[0])
+    xa, ca, _, _ = arm_scan(cost, check, scape, space, hanging, c0)
+    xl, cl, na, hist = arm_scan(cost, check, scape, space, hanging, c0, grids=(ARM_GRID, LEG_GRID))
+    assert len(hist) == 4 and na >= 2 * np.prod([len(v) for v in LEG_GRID.values()])
+    assert cl < 0.7 * c0 and cl < ca
+    assert abs(xl[names.index("l_hip_flex")] - 0.9) < 0.35 and abs(xl[names.index("l_knee_flex")] - 1.3) < 0.45
+    for lk in liks:
+        lk.release()
+
+
 def test_polish_after_the_rounds_only_ever_lowers_the_cost_and_keeps_a_fixed_shape(setup):
     model, liks = setup
     cfg = FitConfig(evaluations=200, particles=20, rounds=2, polish=0.0, contour_iterations=0)
