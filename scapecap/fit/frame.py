@@ -183,6 +183,12 @@ class FitConfig:
     twin : also try the front/back twin of the tracked pose (:func:`twin_state`): the first
         ``twin_stages`` stages run a third of their iterations from each start, the better start
         goes on (2 stages measured worse than 1 on the ``poses`` take: 23.2 vs 21.1 mm surface).
+        ``twin_limbs``: each probe's result gets the limb grid (:func:`arm_scan`, arms and legs)
+        before the two are compared, since a track turned round has its limbs on the wrong sides
+        too and the twin only wins once they are put right. On three pose takes with poor tracks
+        (cylinder precision / recall 65-87 %, seed 0) the mean surface distance went from 14.3 /
+        10.1 / 53.5 to 12.6 / 9.9 / 25.4 mm (joint error 71 / 49 / 274 to 61 / 52 / 190 mm); on
+        three walks 2.78 / 2.86 / 3.38 to 2.78 / 2.84 / 3.26 mm, for 1-2 s more a take of 4 frames.
     scans, scan_width, scan_points : sweeps of :func:`chain_scans` (0: off) before the stage
         named ``scan_before``: each elbow and knee bent to ``scan_points`` values over
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
@@ -305,6 +311,7 @@ class FitConfig:
     scan_lengths: bool = True
     scan_arms: bool = True
     scan_legs: bool = True
+    twin_limbs: bool = True
     rounds: int = 2
     polish: float = 1.5
     cma_sigma: float = 0.08
@@ -1138,7 +1145,15 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         probe = [replace(st, iterations=max(1, st.iterations // 3)) for st in stages[:m]]
         mark = len(history)
         probes = [search(s0, probe) for s0 in (x0, np.clip(twin, lower, upper))]
-        x0 = min(probes, key=lambda r: r.cost).best
+        ends = [(r.best, r.cost) for r in probes]
+        if config.twin_limbs and config.scan_arms:  # each start with its limbs put right first
+            ends = []
+            for r in probes:
+                xs_, cs_, na, _ = arm_scan(cost_fns[r.level], cost_fns[min(r.level + 1, 2)], model, space, r.best,
+                                           r.cost, progress, (ARM_GRID, LEG_GRID) if config.scan_legs else (ARM_GRID,))
+                extra += na
+                ends.append((xs_, cs_))
+        x0 = min(ends, key=lambda e: e[1])[0]
         for h in history[mark:]:  # the convergence curve: best so far over both probes, per level
             h[1] = min(h[1], min(g[1] for g in history[mark:] if g[0] <= h[0] and g[2] == h[2]))
         rest = [replace(st, iterations=st.iterations - 2 * pr.iterations) for st, pr in zip(stages[:m], probe)]

@@ -343,6 +343,37 @@ def test_leg_grid_lifts_a_leg_the_tracker_left_hanging(scape):
         lk.release()
 
 
+def test_twin_probes_put_the_limbs_right_before_they_compare(scape):
+    """A track turned round with a lifted leg left hanging (a lunge the tracker lost): only when
+    each front/back probe gets the limb grid before the two are compared does the fit face the
+    right way and lift the leg (``twin_limbs``)."""
+    from scapecap.body import skeleton as sk
+    from scapecap.fit.frame import twin_state
+
+    space = body_space(scape)
+    names = list(space.names)
+    x = _walking_state(space)
+    x[names.index("l_hip_flex")], x[names.index("l_knee_flex")] = 0.9, 1.3
+    cams = ring_cameras(4, (200, 150), radius_m=3.5)
+    r = SilhouetteRenderer(cams, scape.faces)
+    masks = r.render(scape.mesh(*space.split(x)))
+    r.release()
+    liks = (Likelihood(cams, masks, scape.lowres.faces, 0.5, a=0.5),
+            Likelihood(cams, masks, scape.lowres.faces, 1.0, a=0.5), Likelihood(cams, masks, scape.faces, 1.0, a=0.5))
+    hanging = x.copy()
+    hanging[names.index("l_hip_flex")], hanging[names.index("l_knee_flex")] = 0.0, 0.1
+    _, pf, tf = space.split(twin_state(scape, space, hanging))
+    k, p = sk.pose_index("root_twist"), space.split(x)[1]
+    cfg = FitConfig(evaluations=300, shape_grid=3, rounds=1, polish=0.0, contour_twin=False)
+    on = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), cfg)
+    off = fit_frame(scape, liks, pf, tf, np.random.default_rng(0), replace(cfg, twin_limbs=False))
+    q = space.split(on.x)[1]
+    assert np.cos(q[k] - p[k]) > np.cos(0.3) and np.cos(space.split(off.x)[1][k] - p[k]) < 0
+    assert abs(q[sk.pose_index("l_knee_flex")] - 1.3) < 0.4 and on.record["recall"] > 0.95 > off.record["recall"]
+    for lk in liks:
+        lk.release()
+
+
 def test_polish_after_the_rounds_only_ever_lowers_the_cost_and_keeps_a_fixed_shape(setup):
     model, liks = setup
     cfg = FitConfig(evaluations=200, particles=20, rounds=2, polish=0.0, contour_iterations=0)
