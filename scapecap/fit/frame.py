@@ -918,13 +918,17 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
               progress: Callable[[int], None] | None = None) -> FrameFit:
     """Fit shape and pose to one frame: ``config.rounds`` searches (:func:`fit_round`), each
     from the best pose and translation so far (the shape starts afresh at the grid); the lowest
-    full-resolution cost wins; then the CMA-ES polish of that state (``config.polish``, at the
-    medium level, kept if the full-resolution cost goes down).
+    full-resolution cost wins; then, at the medium level, the contour steps from that state and
+    from its front/back twin (:func:`contour_refine_state`, ``config.contour_iterations``; the
+    lower goes on) and the CMA-ES polish (``config.polish``); the result is kept if the
+    full-resolution cost goes down.
 
     Parameters and result as :func:`fit_round`; the record's evaluations, seconds and history
-    cover every round and the polish (each round's curve after the previous one's, so the
-    convergence plot shows the restart), ``rounds`` lists each round's {evaluations, cost,
-    seconds}, and ``polish`` (when on) holds {evaluations, kept, gain (at the medium level)}.
+    cover every round, the contour steps and the polish (each round's curve after the previous
+    one's, so the convergence plot shows the restart), ``rounds`` lists each round's
+    {evaluations, cost, seconds}, ``contour`` (when on) holds {evaluations, iterations, gain,
+    twin (whether the twin's steps won), kept} and ``polish`` {evaluations, gain, kept} (gains
+    at the medium level).
     """
     t0 = time.perf_counter()
     best, rounds, history, spent, first_init = None, [], [], 0, None
