@@ -183,9 +183,10 @@ class FitConfig:
     twin : also try the front/back twin of the tracked pose (:func:`twin_state`): the first
         ``twin_stages`` stages run a third of their iterations from each start, the better start
         goes on (2 stages measured worse than 1 on the ``poses`` take: 23.2 vs 21.1 mm surface).
-        ``twin_limbs``: each probe's result gets the limb grid (:func:`arm_scan`, arms and legs)
-        before the two are compared, since a track turned round has its limbs on the wrong sides
-        too and the twin only wins once they are put right. On three pose takes with poor tracks
+        ``twin_limbs``: in the first round (with ``scan_arms``), each probe's result gets the limb
+        grid (:func:`arm_scan`, :func:`limb_grids`) before the two are compared, since a track
+        turned round has its limbs on the wrong sides too and the twin only wins once they are
+        put right. On three pose takes with poor tracks
         (cylinder precision / recall 65-87 %, seed 0) the mean surface distance went from 14.3 /
         10.1 / 53.5 to 12.6 / 9.9 / 25.4 mm (joint error 71 / 49 / 274 to 61 / 52 / 190 mm); on
         three walks 2.78 / 2.86 / 3.38 to 2.78 / 2.84 / 3.26 mm, for 1-2 s more a take of 4 frames.
@@ -714,6 +715,11 @@ ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 
 LEG_GRID = {"hip_flex": (-0.3, 0.3, 0.9), "hip_abd": (-0.1, 0.3, 0.7), "knee_flex": (0.0, 0.7, 1.4)}
 
 
+def limb_grids(config: FitConfig) -> tuple:
+    """The grids :func:`arm_scan` tries: ``ARM_GRID``, and ``LEG_GRID`` with ``config.scan_legs``."""
+    return (ARM_GRID, LEG_GRID) if config.scan_legs else (ARM_GRID,)
+
+
 def arm_candidates(model, space: BodySpace, x: np.ndarray, grid=None) -> list:
     """For each arm, states with its shoulder flexion and abduction and its elbow flexion set to
     every point of a coarse grid (``ARM_GRID``, clipped to the joint limits), the other angles
@@ -841,11 +847,11 @@ def chain_scans(cost_fn, model, space: BodySpace, x: np.ndarray, cost: float, sw
 
 def arm_scan(cost_fn, check_fn, model, space: BodySpace, x: np.ndarray, cost: float, progress=None,
              grids=None) -> tuple[np.ndarray, float, int, list]:
-    """For each arm the best of :func:`arm_candidates` under the batch ``cost_fn``, kept where it
+    """For each limb the best of :func:`arm_candidates` under the batch ``cost_fn``, kept where it
     lowers ``cost`` and ``check_fn`` (a finer level) agrees that it beats the current state (the
-    coarse level alone takes an arm folded against the torso for a better one too often).
-    ``grids``: the grids to scan, one limb pair each (default ``(ARM_GRID,)``; add ``LEG_GRID``
-    for the legs).
+    coarse level alone takes an arm folded against the torso for a better one too often). Each
+    limb's candidates start from the state the previous limb left. ``grids``: the grids to scan,
+    one limb pair (left, right) each (default ``(ARM_GRID,)``; add ``LEG_GRID`` for the legs).
 
     Returns (x (D,), cost under cost_fn, evaluations of both functions, history [(evaluations,
     best cost)]).
@@ -1154,7 +1160,7 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
             ends = []
             for r in probes:
                 xs_, cs_, na, _ = arm_scan(cost_fns[r.level], cost_fns[min(r.level + 1, 2)], model, space, r.best,
-                                           r.cost, progress, (ARM_GRID, LEG_GRID) if config.scan_legs else (ARM_GRID,))
+                                           r.cost, progress, limb_grids(config))
                 extra += na
                 ends.append((xs_, cs_))
         x0 = min(ends, key=lambda e: e[1])[0]
@@ -1168,9 +1174,8 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         r0 = search(x0, stages[:k])
         xs, cs = r0.best, r0.cost
         if config.scan_arms:  # on top of the budget (out of the next stage it cost more than it won)
-            grids = (ARM_GRID, LEG_GRID) if config.scan_legs else (ARM_GRID,)
             xs, cs, na, hist = arm_scan(cost_fns[r0.level], cost_fns[min(r0.level + 1, 2)], model, space, xs, cs,
-                                        progress, grids)
+                                        progress, limb_grids(config))
             history.extend([extra + e, c, r0.level] for e, c in hist)
             extra += na
         x0, _, n, hist = chain_scans(cost_fns[r0.level], model, space, xs, cs, config.scans,
