@@ -237,7 +237,11 @@ class FitConfig:
         ``--jobs 2``, the two alternated twice: 44.1 against 41.0 s; the polish runs at the
         medium level, most of a round at the coarse one); 2 rounds of 1,000
         and a polish of 2.0 measured 8.87 mm and 34 mm (seeds 0-2), a polish of 1.5 after rounds
-        of 1,500 8.53 mm (seeds 0-1, against 9.12) in 1.25 x the time.
+        of 1,500 8.53 mm (seeds 0-1, against 9.12) in 1.25 x the time. After the contour steps
+        (``contour_iterations``) the polish gains a few % of the cost; on 3 walks (seed 0) a
+        polish of 1.2 measured 2.82 / 2.85 / 3.35 mm and arm span -4 / +20 / +19 mm against 2.78 /
+        2.84 / 3.26 mm and -4 / +20 / +20 mm at 1.5, and 1.2 (the default) keeps the frame's
+        evaluations near the 4,375 of the older default without contour steps and leg grids.
     cma_compensate, cma_shape_scale : the polish's coordinates (:func:`compensated_shape_basis`):
         a shape coordinate also moves the pose and T so that the joint centres stay where they
         are, and its unit is ``cma_shape_scale`` times the pattern search's shape step (the pose
@@ -314,7 +318,7 @@ class FitConfig:
     scan_legs: bool = True
     twin_limbs: bool = True
     rounds: int = 2
-    polish: float = 1.5
+    polish: float = 1.2
     cma_sigma: float = 0.08
     cma_popsize: int = 12
     cma_shape_scale: float = 3.0
