@@ -30,3 +30,16 @@ def make_toy_take(root, n_frames=2, size_wh=(120, 90), empty=()):
     write_json(root / "track" / "cylinders.json", {"format_version": 1, "frames": list(frames.values())})
     r.release()
     return root
+
+
+def toy_likelihoods():
+    """The toy model at TRUE_BETA / TRUE_POSE / TRUE_T rendered into 3 small views, and its two
+    likelihood levels (low-resolution mesh at half scale, full mesh): (model, (coarse, fine))."""
+    from scapecap.render.cost import Likelihood
+
+    model = ToyModel()
+    cams = ring_cameras(3, (128, 96))
+    r = SilhouetteRenderer(cams, model.faces)
+    masks = r.render(model.mesh(TRUE_BETA, TRUE_POSE, TRUE_T))
+    r.release()
+    return model, (Likelihood(cams, masks, model.lowres.faces, 0.5), Likelihood(cams, masks, model.faces, 1.0))

@@ -128,15 +128,9 @@ def test_contour_refinement_keeps_the_start_when_no_step_lowers_the_cost():
 
 
 def test_fit_frame_records_the_contour_refinement_and_only_keeps_it_when_it_pays():
-    from fit_toy_take import TRUE_BETA, TRUE_POSE, TRUE_T
-    from scapecap.fit.toy import ToyModel
+    from fit_toy_take import TRUE_POSE, TRUE_T, toy_likelihoods
 
-    model = ToyModel()
-    cams = ring_cameras(3, (128, 96))
-    r = SilhouetteRenderer(cams, model.faces)
-    masks = r.render(model.mesh(TRUE_BETA, TRUE_POSE, TRUE_T))
-    r.release()
-    liks = (Likelihood(cams, masks, model.lowres.faces, 0.5), Likelihood(cams, masks, model.faces, 1.0))
+    model, liks = toy_likelihoods()
     cfg = FitConfig(evaluations=200, particles=20, rounds=1, polish=0.0, contour_iterations=0)
     start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
     plain = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), cfg)

@@ -3,7 +3,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fit_toy_take import TRUE_BETA, TRUE_POSE, TRUE_T
+from fit_toy_take import TRUE_POSE, TRUE_T, toy_likelihoods
 from scapecap.fit.frame import FitConfig, body_space, default_stages, dof_group, fit_frame
 from scapecap.fit.toy import ToyModel
 from scapecap.render.cost import Likelihood
@@ -13,12 +13,7 @@ from scapecap.render.standin import ring_cameras
 
 @pytest.fixture(scope="module")
 def setup():
-    model = ToyModel()
-    cams = ring_cameras(3, (128, 96))
-    r = SilhouetteRenderer(cams, model.faces)
-    masks = r.render(model.mesh(TRUE_BETA, TRUE_POSE, TRUE_T))
-    r.release()
-    liks = (Likelihood(cams, masks, model.lowres.faces, 0.5), Likelihood(cams, masks, model.faces, 1.0))
+    model, liks = toy_likelihoods()
     yield model, liks
     for lk in liks:
         lk.release()
@@ -314,12 +309,10 @@ def test_arm_scan_brings_back_a_forearm_left_in_the_wrong_place(scape, scape_fra
     np.testing.assert_array_equal(xr, x)
 
 
-def test_leg_grid_lifts_a_leg_the_tracker_left_hanging(scape):
-    """The observed body stands on one leg with the other lifted forward and bent (a pose take):
-    from the state with that leg hanging, the leg grid (``arm_scan`` with ``LEG_GRID``) finds it
-    (the arm grid alone does not)."""
-    from scapecap.fit.frame import ARM_GRID, LEG_GRID, arm_scan, batch_cost, lowres_beta_map
-
+def _lifted_leg_frame(scape):
+    """A walking state with the left leg lifted forward and bent, its silhouettes in 4 small views
+    and the three likelihood levels, and the same state with that leg hanging (as a tracker that
+    lost it): (space, names, x, hanging, liks)."""
     space = body_space(scape)
     names = list(space.names)
     x = _walking_state(space)
@@ -328,11 +321,22 @@ def test_leg_grid_lifts_a_leg_the_tracker_left_hanging(scape):
     r = SilhouetteRenderer(cams, scape.faces)
     masks = r.render(scape.mesh(*space.split(x)))
     r.release()
-    liks = [Likelihood(cams, masks, scape.lowres.faces, s, a=0.5) for s in (0.5, 1.0)]
-    cost = batch_cost(scape.lowres, liks[0], space, beta_map=lowres_beta_map(scape))
-    check = batch_cost(scape.lowres, liks[1], space, beta_map=lowres_beta_map(scape))
+    liks = (Likelihood(cams, masks, scape.lowres.faces, 0.5, a=0.5),
+            Likelihood(cams, masks, scape.lowres.faces, 1.0, a=0.5), Likelihood(cams, masks, scape.faces, 1.0, a=0.5))
     hanging = x.copy()
     hanging[names.index("l_hip_flex")], hanging[names.index("l_knee_flex")] = 0.0, 0.1
+    return space, names, x, hanging, liks
+
+
+def test_leg_grid_lifts_a_leg_the_tracker_left_hanging(scape):
+    """The observed body stands on one leg with the other lifted forward and bent (a pose take):
+    from the state with that leg hanging, the leg grid (``arm_scan`` with ``LEG_GRID``) finds it
+    (the arm grid alone does not)."""
+    from scapecap.fit.frame import ARM_GRID, LEG_GRID, arm_scan, batch_cost, lowres_beta_map
+
+    space, names, x, hanging, liks = _lifted_leg_frame(scape)
+    cost = batch_cost(scape.lowres, liks[0], space, beta_map=lowres_beta_map(scape))
+    check = batch_cost(scape.lowres, liks[1], space, beta_map=lowres_beta_map(scape))
     c0 = float(cost(hanging[None])[0])
     xa, ca, _, _ = arm_scan(cost, check, scape, space, hanging, c0)
     xl, cl, na, hist = arm_scan(cost, check, scape, space, hanging, c0, grids=(ARM_GRID, LEG_GRID))
@@ -350,18 +354,7 @@ def test_twin_probes_put_the_limbs_right_before_they_compare(scape):
     from scapecap.body import skeleton as sk
     from scapecap.fit.frame import twin_state
 
-    space = body_space(scape)
-    names = list(space.names)
-    x = _walking_state(space)
-    x[names.index("l_hip_flex")], x[names.index("l_knee_flex")] = 0.9, 1.3
-    cams = ring_cameras(4, (200, 150), radius_m=3.5)
-    r = SilhouetteRenderer(cams, scape.faces)
-    masks = r.render(scape.mesh(*space.split(x)))
-    r.release()
-    liks = (Likelihood(cams, masks, scape.lowres.faces, 0.5, a=0.5),
-            Likelihood(cams, masks, scape.lowres.faces, 1.0, a=0.5), Likelihood(cams, masks, scape.faces, 1.0, a=0.5))
-    hanging = x.copy()
-    hanging[names.index("l_hip_flex")], hanging[names.index("l_knee_flex")] = 0.0, 0.1
+    space, names, x, hanging, liks = _lifted_leg_frame(scape)
     _, pf, tf = space.split(twin_state(scape, space, hanging))
     k, p = sk.pose_index("root_twist"), space.split(x)[1]
     cfg = FitConfig(evaluations=300, shape_grid=3, rounds=1, polish=0.0, contour_twin=False)
