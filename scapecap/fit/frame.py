@@ -970,8 +970,9 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         scale = refine_steps(space) * np.where(space.mask("shape"), config.cma_shape_scale, 1.0)
         xc, cc = x, c1
         if n_contour > 0:
+            views = contour_views(liks[1]) if getattr(liks[1], "observed", None) is not None else None
             cr = contour_refine_state(model, liks[1], liks[2], space, fns[1], xc, cc, scale, active, n_contour,
-                                      config.contour_prior, progress=progress)
+                                      config.contour_prior, progress=progress, views=views)
             if cr is not None:
                 history.extend([spent + e, float(c), 1] for e, c in cr.history)
                 spent += cr.evaluations
@@ -983,7 +984,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                     tw = np.clip(tw, space.lower, space.upper)
                     ct = float(fns[1](tw[None])[0])
                     tr = contour_refine_state(model, liks[1], liks[2], space, fns[1], tw, ct, scale, active,
-                                              n_contour, config.contour_prior, progress=progress)
+                                              n_contour, config.contour_prior, progress=progress, views=views)
                     spent += 1 + tr.evaluations
                     rec["contour"]["evaluations"] += 1 + tr.evaluations
                     if tr.cost < cc:
@@ -1035,44 +1036,57 @@ def level_costs(model, likelihoods: Sequence, space: BodySpace) -> tuple[list, l
         liks = liks * 3
     elif len(liks) == 2:
         liks = [liks[0], liks[1], liks[1]]
-    low = getattr(model, "lowres", None)
-    bmap = lowres_beta_map(model) if low is not None else None
     fns = []
     for k in range(3):  # level k: 0 coarse (low mesh), 1 medium (low mesh), 2 fine (full mesh)
-        use_low = low is not None and k < 2 and liks[k] is not liks[2]
-        fns.append(batch_cost(low if use_low else model, liks[k], space, beta_map=bmap if use_low else None))
+        mesh_model, bmap = level_model(model, liks[k], liks[2])
+        fns.append(batch_cost(mesh_model, liks[k], space, beta_map=bmap))
     return fns, liks
+
+
+def level_model(model, likelihood, fine_likelihood) -> tuple:
+    """The model a level draws and its shape map, ``(model.lowres, lowres_beta_map(model))`` unless
+    ``likelihood`` is ``fine_likelihood`` or there is no low-resolution model (then ``(model, None)``)."""
+    low = getattr(model, "lowres", None)
+    if low is None or likelihood is fine_likelihood:
+        return model, None
+    return low, lowres_beta_map(model)
 
 
 def contour_refine_state(model, likelihood, fine_likelihood, space: BodySpace, cost_fn, x: np.ndarray, cost: float,
                          scale: np.ndarray, active: np.ndarray, iterations: int, prior_weight: float = 1.0,
-                         progress=None):
+                         progress=None, views=None):
     """:func:`scapecap.fit.contour.contour_refine` of state ``x`` (D,) at ``likelihood``'s level
     (``cost_fn``, its batch cost, as :func:`level_costs` builds it: the low-resolution mesh unless
     ``likelihood`` is ``fine_likelihood``), in ``scale`` units over the ``active`` dims, with the
     shape prior N(0, beta_std^2) at ``prior_weight`` squared pixels per squared std.
 
+    ``views``: :func:`contour_views` of ``likelihood``, when already made (else made here).
     None when the likelihood offers no observed silhouettes and renderer to work with
     (``observed`` and ``render``, as :class:`scapecap.render.cost.Likelihood`).
     """
-    from scapecap.fit.contour import contour_refine, view_data
+    from scapecap.fit.contour import contour_refine
 
-    observed = getattr(likelihood, "observed", None)
-    if observed is None or not hasattr(likelihood, "render") or iterations <= 0:
+    if getattr(likelihood, "observed", None) is None or not hasattr(likelihood, "render") or iterations <= 0:
         return None
-    low = getattr(model, "lowres", None)
-    use_low = low is not None and likelihood is not fine_likelihood
-    bmap = lowres_beta_map(model) if use_low else None
-    mesh_model = low if use_low else model
+    mesh_model, bmap = level_model(model, likelihood, fine_likelihood)
 
     def meshes(xs):  # (N, D) -> (N, V, 3), the meshes cost_fn draws
         b, p, t = space.split(np.atleast_2d(xs))
         return mesh_model.meshes(b if bmap is None else b @ bmap.T, p, t)
 
-    views = [view_data(observed.cameras[i], observed.masks[i]) for i in likelihood.views]
+    views = contour_views(likelihood) if views is None else views
     prior_std = np.concatenate([space.beta_std, np.full(space.dim - space.n_betas, np.inf)])
     return contour_refine(cost_fn, meshes, likelihood.render, views, x, cost, scale, space.lower, space.upper, active,
                           iterations=iterations, prior_std=prior_std, prior_weight=prior_weight, progress=progress)
+
+
+def contour_views(likelihood) -> list:
+    """The observed silhouettes of ``likelihood``'s active views prepared for the contour steps
+    (:func:`scapecap.fit.contour.view_data`: signed distance field, boundary points, normals)."""
+    from scapecap.fit.contour import view_data
+
+    obs = likelihood.observed
+    return [view_data(obs.cameras[i], obs.masks[i]) for i in likelihood.views]
 
 
 def state_record(model, likelihood, space: BodySpace, x: np.ndarray, cost: float) -> tuple[np.ndarray, dict]:
