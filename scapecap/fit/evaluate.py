@@ -7,7 +7,8 @@ Only this module (and the bench/demo that call it) reads ``truth/``; the fit nev
   ``scipy.spatial.cKDTree``), both ways; reported as the mean of the two directed means (and
   each direction, and the 95th percentile);
 - joint error: mean Euclidean distance over the DESIGN.md named joints present in both;
-- measurement errors: estimated minus true height and arm span (mean over frames, its std);
+- measurement errors: estimated minus true height and arm span (mean over the frames of the
+  measurements' summary, its std);
 - the body model's floor (:func:`model_floor`): the true T-pose projected on the shape space,
   posed at the true poses, and the height and arm span where the likelihood is lowest along the
   height and arm-length directions there. What a perfect search would find; its distance from
@@ -115,6 +116,9 @@ def read_ply(path):
 def evaluate_take(take_dir, out_dir=None, surface_samples: int = 20000) -> dict:
     """Compare ``out/fit`` (and ``out/measurements.json`` if present) with ``take/truth``.
 
+    Height and arm span are those of the measurements' summary (the frames ``in_summary``), as
+    ``measure`` reports them; ``all_frames_error_mm`` is the error of the mean over every frame.
+
     Returns {'frames': [{frame, surface_mm, joint_mm, precision, recall}], 'mean': {...},
     'height': {'actual_mm', 'mean_mm', 'std_mm', 'error_mm'}, 'arm_span': {...}} where present.
     """
@@ -150,11 +154,13 @@ def evaluate_take(take_dir, out_dir=None, surface_samples: int = 20000) -> dict:
         doc = read_json(mpath)
         for key, name in (("height_m", "height"), ("arm_span_m", "arm_span")):
             if key in subject and key in doc.get("summary", {}):
-                est = np.array([f[key] for f in doc["frames"]], dtype=np.float64)
+                est = np.array([f[key] for f in doc["frames"] if f.get("in_summary", True)], dtype=np.float64)
+                every = np.array([f[key] for f in doc["frames"]], dtype=np.float64)
                 out[name] = {"actual_mm": 1000 * subject[key], "mean_mm": 1000 * float(est.mean()),
-                             "std_mm": 1000 * float(est.std()),
+                             "std_mm": 1000 * float(est.std()), "frames": int(est.size),
                              "error_mm": 1000 * float(est.mean() - subject[key]),
-                             "mean_abs_error_mm": 1000 * float(np.abs(est - subject[key]).mean())}
+                             "mean_abs_error_mm": 1000 * float(np.abs(est - subject[key]).mean()),
+                             "all_frames_error_mm": 1000 * float(every.mean() - subject[key])}
     return out
 
 
@@ -168,7 +174,9 @@ def evaluation_table(ev: dict) -> str:
     if m.get("joint_mm") is not None:
         lines.append(f"mean joint error: {m['joint_mm']:.1f} mm")
     if "height" in ev or "arm_span" in ev:
-        lines.append(f"{len(ev['frames'])} frames          Actual    Mean   StDev")
+        n = next(ev[k].get("frames", len(ev["frames"])) for k in ("height", "arm_span") if k in ev)
+        head = f"{n} frames" if n == len(ev["frames"]) else f"{n} of {len(ev['frames'])} frames"
+        lines.append(f"{head:16s}   Actual    Mean   StDev")
         for name, label in (("height", "Height (mm)"), ("arm_span", "Arm Span (mm)")):
             if name in ev:
                 e = ev[name]

@@ -225,3 +225,61 @@ def summarize(per_frame: list[dict]) -> dict:
         out[k] = {"mean": float(vals.mean()) if vals.size else None,
                   "std": float(vals.std()) if vals.size else None, "n": int(vals.size)}
     return out
+
+
+#: Defaults of :func:`select_frames`.
+QUALITY_MARGIN = 0.03
+OUTLIER_MADS = 3.5
+OUTLIER_FLOOR_M = 0.03
+
+
+def fit_quality(record: dict) -> float:
+    """A fitted frame's silhouette agreement: ``min(precision, recall)`` of its fit record
+    (the fitted model's silhouettes against the observed masks, 0-1); NaN where absent."""
+    p, r = record.get("precision"), record.get("recall")
+    if p is None or r is None:
+        return float("nan")
+    return float(min(p, r))
+
+
+def select_frames(quality, values: dict, margin: float = QUALITY_MARGIN, mads: float = OUTLIER_MADS,
+                  floor: float = OUTLIER_FLOOR_M) -> tuple[np.ndarray, list]:
+    """Which frames the summary over frames should use, and why the others are left out.
+
+    A frame whose fit agrees poorly with its silhouettes measures a shape the images do not
+    support, so the summary keeps:
+
+    1. the frames whose ``quality`` (:func:`fit_quality`) is at least the best frame's minus
+       ``margin`` (frames without a quality, NaN, are kept; none is left out when all lack one);
+    2. of those, when 3 or more, the frames whose every measurement in ``values`` lies within
+       ``max(mads x 1.4826 x MAD, floor)`` of the kept frames' median (MAD: the median absolute
+       deviation; 1.4826 MAD estimates a normal std). At least half of them stay for each name.
+
+    quality : (F,) float. values : {name: (F,) float, meters}, e.g. height and arm span (NaN: not
+    tested). Returns ``keep`` (F,) bool and ``reasons``: a list of (frame index, text) for the
+    frames left out, in frame order.
+    """
+    q = np.asarray(quality, dtype=np.float64)
+    n = q.size
+    keep = np.ones(n, dtype=bool)
+    why = {}
+    if np.isfinite(q).any():
+        best = float(np.nanmax(q))
+        for i in np.nonzero(np.isfinite(q) & (q < best - margin))[0]:
+            keep[i] = False
+            why[int(i)] = f"fit quality {q[i]:.3f} below the best frame's {best:.3f} - {margin:g}"
+    if keep.sum() >= 3:
+        for name, vals in values.items():
+            v = np.asarray(vals, dtype=np.float64)
+            if v.shape != (n,):
+                raise ValueError(f"{name}: {v.shape} values for {n} frames")
+            ok = keep & np.isfinite(v)
+            if ok.sum() < 3:
+                continue
+            med = float(np.median(v[ok]))
+            limit = max(mads * 1.4826 * float(np.median(np.abs(v[ok] - med))), floor)
+            for i in np.nonzero(ok & (np.abs(v - med) > limit))[0]:
+                keep[i] = False
+                why.setdefault(int(i), f"{name} {v[i]:.3f} m is {abs(v[i] - med):.3f} m from the median "
+                                       f"{med:.3f} (limit {limit:.3f})")
+    return keep, sorted(why.items())

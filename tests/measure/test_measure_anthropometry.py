@@ -62,3 +62,27 @@ def test_vertex_deviation_and_summary():
         A.vertex_deviation(base)
     cols = A.deviation_colours(dev)
     assert cols.shape == (50, 3) and cols.dtype == np.uint8
+
+
+def test_select_frames_leaves_out_poor_fits_and_outliers():
+    q = [0.98, 0.97, 0.90, 0.985, 0.975]
+    span = [1.80, 1.81, 1.80, 1.79, 2.20]  # frame 4 fits well but measures 0.4 m off
+    keep, why = A.select_frames(q, {"arm_span_m": span})
+    assert keep.tolist() == [True, True, False, True, False]
+    assert [i for i, _ in why] == [2, 4]
+    assert "fit quality 0.900" in why[0][1] and "arm_span_m 2.200" in why[1][1]
+    # a margin of 0.1 keeps frame 2; the floor keeps spreads of a few cm
+    keep, _ = A.select_frames(q, {"arm_span_m": [1.80, 1.81, 1.80, 1.79, 1.82]}, margin=0.1)
+    assert keep.all()
+    # no quality (NaN) and fewer than 3 frames: nothing is tested, nothing left out
+    keep, why = A.select_frames([np.nan, np.nan], {"arm_span_m": [1.0, 3.0]})
+    assert keep.all() and why == []
+    # NaN measurements are not tested; at least half of the frames stay
+    keep, _ = A.select_frames([np.nan] * 4, {"h": [1.0, np.nan, 1.5, 2.0]})
+    assert keep.tolist() == [True, True, True, True]
+    keep, _ = A.select_frames([np.nan] * 6, {"h": [1.0, 1.0, 1.0, 2.0, 3.0, 4.0]}, floor=0.01)
+    assert keep.sum() >= 3
+    with pytest.raises(ValueError, match="values for 3 frames"):
+        A.select_frames([1, 1, 1], {"h": [1.0, 2.0]})
+    assert A.fit_quality({"precision": 0.9, "recall": 0.8}) == 0.8
+    assert np.isnan(A.fit_quality({}))
