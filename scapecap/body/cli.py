@@ -12,6 +12,11 @@ from scapecap.errors import InputError
 __all__ = ["command", "read_registered_meshes"]
 
 _MESH_SUFFIXES = (".ply", ".obj")
+#: Shape components of ``learn`` by default (the embedded model's): 97.8 % of the training
+#: bodies' shape-deformation variance. 15 (95 %) left the synthesized subjects 2-4 prior stds
+#: out and 2.4-2.9 x the fit's cost at their projected truth; 25 halved the surface distance on
+#: a take of such a subject (3.5 -> 1.8 mm) and cut its arm-span error from +91 to +17 mm.
+DEFAULT_COMPONENTS = 25
 
 
 def _read_mesh(path):
@@ -104,9 +109,10 @@ def _user_training_set(folder, template_path):
 @click.option("--template", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Template mesh (PLY/OBJ) the --meshes are registered to.")
 @click.option("--components", type=click.IntRange(1), default=None,
-              help="Number of shape components (overrides --variance).")
-@click.option("--variance", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.95,
-              show_default=True, help="Fraction of shape-deformation variance to keep.")
+              help=f"Number of shape components (default: {DEFAULT_COMPONENTS}, unless --variance is given).")
+@click.option("--variance", type=click.FloatRange(0.0, 1.0, min_open=True), default=None,
+              help="Keep as many shape components as this fraction of the shape-deformation variance needs "
+                   "(instead of --components).")
 @click.option("--poses", "n_poses", type=click.IntRange(0), default=24, show_default=True,
               help="Random poses added to the 59 scripted ones (walk, run, ...) of the pose set.")
 @click.option("--bodies", "n_bodies", type=click.IntRange(2), default=300, show_default=True,
@@ -136,6 +142,10 @@ def command(output, meshes, template, components, variance, n_poses, n_bodies, p
     from scapecap.body.model import DEFAULT_PATH, save_arrays
 
     output = Path(output) if output is not None else DEFAULT_PATH
+    if components is not None and variance is not None:
+        raise InputError("--components and --variance: give one of them")
+    if components is None and variance is None:
+        components = DEFAULT_COMPONENTS
     if meshes is not None:  # registered meshes: the template's poses only
         pose_bodies = 0
     if pose_shape_terms and (pose_model != "structured" or pose_bodies < 2):
@@ -161,7 +171,7 @@ def command(output, meshes, template, components, variance, n_poses, n_bodies, p
                                          pose_body_poses=pose_body_poses,
                                          progress=lambda s, f: progress(s, 0.1 * f))
         arrays = learn.learn_model(
-            ts, variance=variance, n_components=components, lowres_faces=lowres_faces,
+            ts, variance=0.95 if variance is None else variance, n_components=components, lowres_faces=lowres_faces,
             pose_shape_terms=pose_shape_terms, pose_model=pose_model,
             progress=lambda s, f: progress(s, 0.1 + 0.9 * f),
         )

@@ -143,6 +143,10 @@ def body_space(model, beta_bound: float = 6.0) -> BodySpace:
 class FitConfig:
     """Settings of one frame's fit (every field has a command-line option or a sane default).
 
+    The measurements quoted below were made with the embedded model of their time, which had
+    15 shape components; the 25-component model that replaced it is measured in
+    ``scapecap/body/README.md`` (the same settings: surface distance 3.15 -> 2.26 mm on 5 walks).
+
     evaluations : likelihood evaluations of one search round (the paper's single search: about
         1,500). A frame spends ``rounds`` x this plus the polish's ``polish`` x this.
     particles : N, samples per importance-sampling iteration (20: on a synthesized take, 20
