@@ -93,3 +93,9 @@ def test_cli_learns_from_registered_makehuman_meshes(tmp_path):
     m = ScapeModel.load(out)
     assert m.metadata["pose_rotations"] == "procrustes"
     np.testing.assert_allclose(m.tpose(np.zeros(m.n_betas)), tv, atol=1e-3)
+
+
+def test_cli_components_or_variance_not_both(tmp_path):
+    r = CliRunner().invoke(cli.command, ["--components", "10", "--variance", "0.9", "-o", str(tmp_path / "m.npz")])
+    assert isinstance(r.exception, InputError) and "give one of them" in str(r.exception)
+    assert not (tmp_path / "m.npz").exists()
