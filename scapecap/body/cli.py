@@ -12,7 +12,7 @@ from scapecap.errors import InputError
 __all__ = ["command", "read_registered_meshes"]
 
 _MESH_SUFFIXES = (".ply", ".obj")
-#: Shape components of ``learn`` by default (the embedded model's): 97.8 % of the training
+#: Shape components of ``learn`` by default (the embedded model's): 98.0 % of the training
 #: bodies' shape-deformation variance. 15 (95 %) left the synthesized subjects 2-4 prior stds
 #: out and 2.4-2.9 x the fit's cost at their projected truth; 25 halved the surface distance on
 #: a take of such a subject (3.5 -> 1.8 mm) and cut its arm-span error from +91 to +17 mm.
