@@ -244,8 +244,14 @@ class FitConfig:
         of 1,500 8.53 mm (seeds 0-1, against 9.12) in 1.25 x the time. After the contour steps
         (``contour_iterations``) the polish gains a few % of the cost; on 3 walks (seed 0) a
         polish of 1.2 measured 2.82 / 2.85 / 3.35 mm and arm span -4 / +20 / +19 mm against 2.78 /
-        2.84 / 3.26 mm and -4 / +20 / +20 mm at 1.5, and 1.2 (the default) keeps the frame's
-        evaluations near the 4,375 of the older default without contour steps and leg grids.
+        2.84 / 3.26 mm and -4 / +20 / +20 mm at 1.5, and 1.2 keeps the frame's evaluations near
+        the 4,375 of the older default without contour steps and leg grids. With the 25-component
+        model a first step of 0.08 found no lower cost in 7 of 16 frames of 4 walks (the first
+        gain after 250-1,300 evaluations where there was one); at 0.03 every frame of 3 takes
+        gained, from its first 25-205 evaluations, and the mean surface distance went from 1.99 /
+        2.72 / 1.76 mm (bench walk, a walk, the demo's subject; seed 0) to 1.76 / 2.51 / 1.70, arm
+        span -0 / +7 / +17 to -4 / +7 / +15 mm. A polish of 0.8 at 0.03 (the default) measured
+        1.79 / 2.55 / 1.75 mm and -2 / +7 / +13 mm with a third fewer polish evaluations.
     cma_compensate, cma_shape_scale : the polish's coordinates (:func:`compensated_shape_basis`):
         a shape coordinate also moves the pose and T so that the joint centres stay where they
         are, and its unit is ``cma_shape_scale`` times the pattern search's shape step (the pose
@@ -322,8 +328,8 @@ class FitConfig:
     scan_legs: bool = True
     twin_limbs: bool = True
     rounds: int = 2
-    polish: float = 1.2
-    cma_sigma: float = 0.08
+    polish: float = 0.8
+    cma_sigma: float = 0.03
     cma_popsize: int = 12
     cma_shape_scale: float = 3.0
     cma_compensate: bool = True
