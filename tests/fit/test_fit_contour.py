@@ -86,8 +86,8 @@ def test_contour_refinement_finds_the_shape_and_pose_together(scape, scape_truth
     a fifth and move the shape towards the truth: its rest mesh over twice as near the true one as
     the mean shape's.
     (The same seed giving the same fit is tested on the fit command, in fresh processes: inside
-    a full pytest session this call's path differed from a lone run's, beta0 49.7-50.3 against
-    50.0, so the bounds leave room for that.)"""
+    a full pytest session this call's path once differed from a lone run's, so the bounds leave
+    room for that.)"""
     space, x, liks = scape_truth
     fns, _ = level_costs(scape, liks, space)
     start = x.copy()
