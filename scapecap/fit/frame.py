@@ -234,7 +234,7 @@ class FitConfig:
         height better (+25 / +28 to +21 / +20 mm). CMA-ES in place of each round's pattern search
         was worse (10.70 / 11.73 mm): that search's larger moves matter within the rounds.
         Moving budget from the rounds to the polish paid again: on the same 4 takes x 4 seeds
-        (0-3), 2 rounds of 1,250 and a polish of 1.5 (4,375 evaluations, the default) against 2 of
+        (0-3), 2 rounds of 1,250 and a polish of 1.5 (4,375 evaluations, the default then) against 2 of
         1,500 and a polish of 1.0 measured 8.70 against 9.06 mm mean surface distance, 38 against
         52 mm mean absolute arm span error and 8.2 against 9.8 mm height error, precision /
         recall 94.7 / 95.6 against 94.6 / 95.5 %, for 1.07 x the time (the bench walk, 4 frames,

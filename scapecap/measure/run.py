@@ -65,24 +65,23 @@ def measure_out(out_dir, model, density: float = DEFAULT_DENSITY, all_frames: bo
                              f"the model has {model.n_betas}")
         v, joints = tpose_mesh(model, beta)
         m = measure_tpose(v, model.faces, joints, density)
-        per_frame.append({"frame": name, **m, "fit_quality": fit_quality(rec)})
+        per_frame.append({"frame": name, **m})
         meshes.append(v)
         betas.append(beta)
-    quality = np.array([f["fit_quality"] for f in per_frame])
+    quality = np.array([fit_quality(rec) for rec in fits.values()])
     if all_frames:
         keep, excluded = np.ones(len(per_frame), dtype=bool), []
     else:
         keep, excluded = select_frames(quality, {k: [f[k] for f in per_frame] for k in OUTLIER_KEYS},
                                        margin=quality_margin)
-    for f, k in zip(per_frame, keep):
-        f["fit_quality"] = None if not np.isfinite(f["fit_quality"]) else f["fit_quality"]
-        f["in_summary"] = bool(k)
     kept = np.nonzero(keep)[0]
-    mean_beta = np.mean([betas[i] for i in kept], axis=0)
-    v_mean, _ = tpose_mesh(model, mean_beta)
-    dev, dmean, dstd = vertex_deviation(np.stack([meshes[i] for i in kept]))
     summ = summarize([per_frame[i] for i in kept])
-    summ.pop("fit_quality", None)
+    for f, q, k in zip(per_frame, quality, keep):
+        f.update(fit_quality=float(q) if np.isfinite(q) else None, in_summary=bool(k))
+    mean_beta = np.mean(np.asarray(betas)[kept], axis=0)
+    v_mean, _ = tpose_mesh(model, mean_beta)
+    kept_meshes = np.stack(meshes)[kept]
+    dev, dmean, dstd = vertex_deviation(kept_meshes)
     doc = {"format_version": FORMAT_VERSION, "density_kg_m3": float(density), "pose": "T-pose",
            "frames": per_frame, "summary": summ, "summary_frames": len(kept),
            "excluded": [{"frame": per_frame[i]["frame"], "reason": why} for i, why in excluded],
@@ -90,7 +89,7 @@ def measure_out(out_dir, model, density: float = DEFAULT_DENSITY, all_frames: bo
            "shape_deviation_mm": {"mean": 1000 * dmean, "std": 1000 * dstd, "max": 1000 * float(dev.max())}}
     atomic_write_bytes(out_dir / "tpose.ply", ply_bytes(v_mean, model.faces))
     atomic_write_bytes(out_dir / "shape_deviation.ply",
-                       ply_bytes(np.mean([meshes[i] for i in kept], axis=0), model.faces,
+                       ply_bytes(kept_meshes.mean(axis=0), model.faces,
                                  colors=deviation_colours(dev, vmax=0.03)))
     write_json(out_dir / "measurements.json", doc)
     rows = list(per_frame)
