@@ -24,11 +24,20 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    the other draws alone, so where the old search was right nothing changes: the bench's and
    the example's walks track and fit to the same numbers. It costs a local search a restart,
    and the twin and probes more where it wins: 63,347 evaluations an initialization on the
-   bench's walk, 79,577 on that one, against 55,232 without);
+   bench's walk, 79,577 on that one, against 55,232 without). Last, after the restarts, on a
+   stream of its own (``init_extremities``), :meth:`Tracker.reach_extremities`: the neutral pose
+   with each limb bent towards the hull's extremities (:mod:`scapecap.track.extremities`), and a
+   search from the best of those; the lower cost wins (on the first frame of a take of distinct
+   poses, a running stride with the arms out, the joints came 0.08 m from the truth's against
+   0.37 m, at the cost weights then, :data:`scapecap.track.cost.PRIOR_WEIGHT`);
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
-   :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped);
+   :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped). Where the track
+   is not lost (step 4), ``track_extremities``: the tracked state and the neutral pose bent
+   towards this frame's extremities are scored, and a search runs from the best of them where it
+   costs less than the tracked state, or where that costs more than ``lost_floor`` (a pose the
+   frame before cannot lead to); the lower cost wins;
 4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs
    (from the second frame on: the first frame's cost is the first reference) and above
    ``lost_floor`` (about a third of a pixel of misfit, what a well-tracked walk costs: fits that
@@ -59,7 +68,8 @@ import numpy as np
 from scapecap.body import skeleton as sk
 from scapecap.fit.anneal import AnnealedSearch
 from scapecap.geometry.rotations import wrap_angle  # noqa: F401  (re-exported for callers)
-from scapecap.track.cost import TrackCost, neutral_pose
+from scapecap.track.cost import PENETRATION_WEIGHT, PRIOR_WEIGHT, TrackCost, neutral_pose
+from scapecap.track.extremities import extremity_hypotheses, hull_extremities
 from scapecap.track.model import FROZEN_DOFS, N_POSE, STATE_DIM, CylinderBody
 from scapecap.track.visual_hull import carve, heading_candidates
 
@@ -139,6 +149,8 @@ class TrackSettings:
     headings : orientations tried by the heading search.
     heading_probes : heading offsets (radians) searched from the initialization's winner.
     init_limb_swaps : the initialization's limb-swap branch (module docstring, step 2).
+    init_extremities, track_extremities : the extremity searches of an initialization (step 2)
+        and of a tracked frame (step 3).
     jump_factor, lost_floor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
     edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
@@ -159,14 +171,16 @@ class TrackSettings:
     headings: int = 12
     heading_probes: tuple = (-0.3, 0.3)
     init_limb_swaps: bool = True
+    init_extremities: bool = True
+    track_extremities: bool = True
     jump_factor: float = 1.5
     lost_floor: float = 0.3
     hull_distance_m: float = 0.3
     history: int = 10
     scale_to_subject: bool = True
     edge_weight: float = 0.2
-    penetration_weight: float = 3.0
-    prior_weight: float = 0.5
+    penetration_weight: float = PENETRATION_WEIGHT
+    prior_weight: float = PRIOR_WEIGHT
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -355,6 +369,11 @@ class Tracker:
             evals += ev
             if best is None or cst < best[1]:
                 best = (st, cst)
+        if s.init_extremities:
+            st, cst, ev = self.reach_extremities(hull, rng.spawn(1)[0])
+            evals += ev
+            if cst < best[1]:
+                best = (st, cst)
         if fit_size:
             self.sized = True
             cst = self.fit_body_size(best[0])
@@ -406,6 +425,37 @@ class Tracker:
                 best, ev = self._twin_and_probes((st3, cst3), branch)
                 evals += ev
         return best[0], best[1], evals
+
+    def reach_extremities(self, hull, rng, start=None, beat: float = np.inf):
+        """A broad search from the hull's extremities (:mod:`scapecap.track.extremities`).
+
+        The neutral pose at 8 headings and the hull's thin-axis pair (and ``start`` (D,), a
+        tracked state, where given) have each limb bent towards the extremities by inverse
+        kinematics, and the bent states are scored by the cost. Where the best of them costs less
+        than ``beat``, a search (``init_particles`` x ``init_layers``, at twice the tracking noise)
+        starts from it, the others in its first particle set, then the winner's twin and heading
+        probes (:meth:`_twin_and_probes`). Returns (state, cost,
+        evaluations); (None, inf, evaluations) where the hull has no extremity or no bent state
+        beats ``beat``."""
+        s = self.settings
+        ext, _ = hull_extremities(hull.points, hull.voxel)
+        if not len(ext):
+            return None, np.inf, 0
+        heads = np.concatenate([np.arange(8) * np.pi / 4, heading_candidates(hull)])
+        starts = np.tile(self.body.join(neutral_pose(), self.body.translation_for(hull.centroid[:2])), (len(heads), 1))
+        starts[:, ROOT_TWIST] = wrap_angle(heads)
+        if start is not None:
+            starts = np.concatenate([np.asarray(start, dtype=np.float64)[None], starts])
+        hyps = np.clip(extremity_hypotheses(self.body, starts, ext, self.lower, self.upper), self.lower, self.upper)
+        costs = self.cost.costs(hyps)
+        evals = len(hyps)
+        order = np.argsort(costs, kind="stable")
+        if not costs[order[0]] < beat:
+            return None, np.inf, evals
+        sigma = self.sigmas(2 * s.noise, 2 * s.translation_sigma_m)
+        st, cst, ev = self._run(hyps[order[0]], sigma, s.init_particles, s.init_layers, rng, extra=hyps[order[1:]])
+        (st, cst), ev2 = self._twin_and_probes((st, cst), rng)
+        return st, cst, evals + ev + ev2
 
     def _twin_and_probes(self, best, rng):
         """The front/back twin of the winner ``(state, cost)``, limbs already placed, then the winner
@@ -500,6 +550,13 @@ class Tracker:
                 evals += ev
                 res.reinitialized = True
                 res.warnings.append(f"frame {frame}: lost track (cost {cst:.3g}); re-initialized from the visual hull")
+                if cst2 < cst:
+                    st, cst = st2, cst2
+            elif s.track_extremities and hull_ok:
+                # above the cost of a well-tracked walk, search from the extremities anyway
+                beat = np.inf if cst > s.lost_floor else cst
+                st2, cst2, ev = self.reach_extremities(hull, rng.spawn(1)[0], start=st, beat=beat)
+                evals += ev
                 if cst2 < cst:
                     st, cst = st2, cst2
         self.state = st
