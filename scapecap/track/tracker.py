@@ -36,8 +36,8 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    :func:`limb_hypotheses`: each limb reset or mirrored, arms or legs swapped). Where the track
    is not lost (step 4), ``track_extremities``: the tracked state and the neutral pose bent
    towards this frame's extremities are scored, and a search runs from the best of them where it
-   costs less than the tracked state, or where that costs more than ``lost_floor`` (a pose the
-   frame before cannot lead to); the lower cost wins;
+   costs less than the tracked state, or where that costs more than ``extremity_floor`` (a pose
+   the frame before cannot lead to); the lower cost wins;
 4. *lost track*: when the cost jumps above ``jump_factor`` times the median of the last costs
    (from the second frame on: the first frame's cost is the first reference) and above
    ``lost_floor`` (about a third of a pixel of misfit, what a well-tracked walk costs: fits that
@@ -150,7 +150,10 @@ class TrackSettings:
     heading_probes : heading offsets (radians) searched from the initialization's winner.
     init_limb_swaps : the initialization's limb-swap branch (module docstring, step 2).
     init_extremities, track_extremities : the extremity searches of an initialization (step 2)
-        and of a tracked frame (step 3).
+        and of a tracked frame (step 3); extremity_floor : a tracked frame that costs more runs
+        the search whatever its hypotheses cost (1.5 x ``lost_floor``: at ``lost_floor`` itself
+        it ran in 3 of 4 frames of a 1280x720 walk, 12,000 evaluations each, and its states won,
+        yet the joints came out no closer to the truth's: 0.044 m against 0.040 at 1.5 x).
     jump_factor, lost_floor, hull_distance_m, history : lost-track test (module docstring).
     scale_to_subject : scale the cylinder body to the hull height at the first initialization.
     edge_weight, penetration_weight, prior_weight : see :mod:`scapecap.track.cost`.
@@ -175,6 +178,7 @@ class TrackSettings:
     track_extremities: bool = True
     jump_factor: float = 1.5
     lost_floor: float = 0.3
+    extremity_floor: float = 0.45
     hull_distance_m: float = 0.3
     history: int = 10
     scale_to_subject: bool = True
@@ -553,8 +557,7 @@ class Tracker:
                 if cst2 < cst:
                     st, cst = st2, cst2
             elif s.track_extremities and hull_ok:
-                # above the cost of a well-tracked walk, search from the extremities anyway
-                beat = np.inf if cst > s.lost_floor else cst
+                beat = np.inf if cst > s.extremity_floor else cst
                 st2, cst2, ev = self.reach_extremities(hull, rng.spawn(1)[0], start=st, beat=beat)
                 evals += ev
                 if cst2 < cst:
