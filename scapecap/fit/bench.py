@@ -55,6 +55,20 @@ def perturbed_track(take: Path, rng: np.random.Generator, angle: float = 0.1, sh
     return path
 
 
+def _track_is_current(path: Path) -> bool:
+    """Whether ``path`` (a cylinders.json) exists and was made with today's default tracker
+    settings (a track kept from an older tracker would bench the fit from the old starts)."""
+    import json
+
+    from scapecap.track.tracker import TrackSettings
+
+    try:
+        made = json.loads(path.read_text()).get("settings")
+    except (OSError, ValueError):
+        return False
+    return made == json.loads(json.dumps(TrackSettings().as_dict()))
+
+
 def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tuple[Path, str]:
     """The bench take with masks and a track; returns (take, how the track was made)."""
     take = root / "take"
@@ -64,9 +78,9 @@ def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tup
     if not (take / "masks").is_dir():
         _invoke("scapecap.background.cli", [take, "--jobs", 2])
     track = "cylinders"
-    if not (take / "track" / "cylinders.json").is_file():
+    if not _track_is_current(take / "track" / "cylinders.json"):
         try:
-            _invoke("scapecap.track.cli", [take])
+            _invoke("scapecap.track.cli", [take, "--force"])
         except RuntimeError:
             perturbed_track(take, np.random.default_rng(seed))
             track = "truth+noise"
