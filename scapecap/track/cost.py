@@ -43,9 +43,10 @@ EDGE_BAND_PX = 4
 #: --motion poses``) the true poses' silhouette term was lower than the tracked wrong poses' (0.09
 #: against 0.40 in one frame) but the two penalties added 0.83 (a lifted knee brings thigh and
 #: torso together; a raised arm is far from the neutral pose) and the wrong pose won. At 0.1 and
-#: 0.5 (with the extremity hypotheses, :mod:`scapecap.track.extremities`) the tracked joints of
-#: those takes are 0.070-0.085 m from the truth's against 0.107-0.349; on 3 walks 0.037-0.045
-#: against 0.041-0.044.
+#: 1.0 (with the extremity hypotheses, :mod:`scapecap.track.extremities`) the tracked joints of
+#: those takes are 0.124 / 0.070 / 0.076 m from the truth's against 0.220 / 0.107 / 0.349; on 4
+#: walks 0.034-0.040 against 0.041-0.055. (0.1 and 0.5 tracked about as well, 0.075 / 0.085 /
+#: 0.070 and 0.037-0.045, but the fits from those tracks were worse on A, C and G.)
 EDGE_WEIGHT = 0.2
 PENETRATION_WEIGHT = 1.0
 PRIOR_WEIGHT = 0.1
