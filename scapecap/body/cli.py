@@ -171,7 +171,8 @@ def command(output, meshes, template, components, variance, n_poses, n_bodies, p
                                          pose_body_poses=pose_body_poses,
                                          progress=lambda s, f: progress(s, 0.1 * f))
         arrays = learn.learn_model(
-            ts, variance=0.95 if variance is None else variance, n_components=components, lowres_faces=lowres_faces,
+            ts, **({"variance": variance} if variance is not None else {"n_components": components}),
+            lowres_faces=lowres_faces,
             pose_shape_terms=pose_shape_terms, pose_model=pose_model,
             progress=lambda s, f: progress(s, 0.1 + 0.9 * f),
         )

@@ -167,11 +167,11 @@ def extremity_hypotheses(body: CylinderBody, starts: np.ndarray, extremities: np
         return np.zeros((0, STATE_DIM))
     s_n, e_n = len(starts), len(ext)
     frozen = {sk.pose_index(n) for n in FROZEN_DOFS}
+    limb_dofs = [[i for i in sk.limb_dofs(limb[0], limb.split("_")[1]) if i not in frozen] for limb, _ in LIMB_TIPS]
     # per limb, each start bent towards each extremity: residual table (S, 4, E) and states
     table = np.zeros((s_n, len(LIMB_TIPS), e_n))
     bent = np.zeros((s_n, len(LIMB_TIPS), e_n, STATE_DIM))
-    for li, (limb, _) in enumerate(LIMB_TIPS):
-        dofs = [i for i in sk.limb_dofs(limb[0], limb.split("_")[1]) if i not in frozen]
+    for li, dofs in enumerate(limb_dofs):
         x = np.repeat(starts, e_n, axis=0)                               # (S*E, D)
         tg = np.zeros((len(x), 4, 3))
         tg[:, li] = np.tile(ext, (s_n, 1))
@@ -192,8 +192,7 @@ def extremity_hypotheses(body: CylinderBody, starts: np.ndarray, extremities: np
             for li, t in enumerate(assign[ai]):
                 if t < 0:
                     continue
-                dofs = [i for i in sk.limb_dofs(LIMB_TIPS[li][0][0], LIMB_TIPS[li][0].split("_")[1])]
-                x[dofs] = bent[si, li, t, dofs]
+                x[limb_dofs[li]] = bent[si, li, t, limb_dofs[li]]
                 tg[li], wt[li] = ext[t], 1.0
             combos.append(x)
             targets.append(tg)

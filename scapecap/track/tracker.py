@@ -360,6 +360,14 @@ class Tracker:
         self.set_body_scale(best[1], best[2])
         return best[0]
 
+    def _heading_fan(self, pose, T, hull, n: int) -> np.ndarray:
+        """(n + 2, D) states of ``pose`` (P,) at ``T`` (3,) turned to ``n`` evenly spaced headings
+        and to the hull's thin-axis pair (:func:`heading_candidates`)."""
+        heads = np.concatenate([np.arange(n) * 2 * np.pi / n, heading_candidates(hull)])
+        fan = np.tile(self.body.join(pose, T), (len(heads), 1))
+        fan[:, ROOT_TWIST] = wrap_angle(heads)
+        return fan
+
     def initialize(self, hull, rng, start_pose=None):
         """Broad search from the visual hull (module docstring, step 2), ``init_restarts`` times
         from independent draws; the lowest cost wins. Returns (state, cost, evaluations)."""
@@ -391,9 +399,7 @@ class Tracker:
         T = self.body.translation_for(hull.centroid[:2])
         evals = 0
         # heading search over orientations, rest pose
-        heads = np.concatenate([np.arange(s.headings) * 2 * np.pi / s.headings, heading_candidates(hull)])
-        cand = np.tile(self.body.join(pose, T), (len(heads), 1))
-        cand[:, ROOT_TWIST] = wrap_angle(heads)
+        cand = self._heading_fan(pose, T, hull, s.headings)
         c = self.cost.costs(cand)
         evals += len(cand)
         h0 = float(cand[int(np.argmin(c)), ROOT_TWIST])
@@ -445,9 +451,7 @@ class Tracker:
         ext, _ = hull_extremities(hull.points, hull.voxel)
         if not len(ext):
             return None, np.inf, 0
-        heads = np.concatenate([np.arange(8) * np.pi / 4, heading_candidates(hull)])
-        starts = np.tile(self.body.join(neutral_pose(), self.body.translation_for(hull.centroid[:2])), (len(heads), 1))
-        starts[:, ROOT_TWIST] = wrap_angle(heads)
+        starts = self._heading_fan(neutral_pose(), self.body.translation_for(hull.centroid[:2]), hull, 8)
         if start is not None:
             starts = np.concatenate([np.asarray(start, dtype=np.float64)[None], starts])
         hyps = np.clip(extremity_hypotheses(self.body, starts, ext, self.lower, self.upper), self.lower, self.upper)
