@@ -89,7 +89,7 @@ def prepare_take(root: Path = BENCH_DIR, frames: int = 4, seed: int = 11) -> tup
 
 def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) -> list[dict]:
     from scapecap.fit.evaluate import evaluate_take
-    from scapecap.fit.frame import FitConfig
+    from scapecap.fit.frame import FULL_FINISH_POLISH, FitConfig
 
     t0 = time.perf_counter()
     _invoke("scapecap.fit.cli", [take, "-o", out, "--views", 4, "--jobs", jobs, "--evaluations", ev, "--force", *extra])
@@ -114,7 +114,8 @@ def _fit_rows(take: Path, out: Path, ev: int, jobs: int, tag: str, extra: list) 
         {"name": f"fit{tag}: mean joint error", "value": round(m["joint_mm"] or float("nan"), 1), "unit": "mm",
          "target": ""},
         {"name": f"fit{tag}: seconds per frame ({ev} evaluations x {FitConfig.rounds} rounds, polish "
-                 f"{FitConfig.polish:g}, --jobs {jobs}, wall / frames)",
+                 f"{FULL_FINISH_POLISH if '--full-finish' in extra else FitConfig.polish:g}, --jobs {jobs}, "
+                 f"wall / frames)",
          "value": round(wall / n, 2), "unit": "s", "target": "<= 10" if not extra else ""},
     ]
     return rows
@@ -168,9 +169,10 @@ def floor_rows(take: Path, out: Path) -> list[dict]:
 
 
 def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: Path = BENCH_DIR,
-          shared: bool = True) -> list[dict]:
+          shared: bool = True, full_finish: bool = True) -> list[dict]:
     """Run the fit benchmark; rows (name, value, unit, target). ``shared`` adds a
-    ``--shared-shape`` run on the same take."""
+    ``--shared-shape`` run on the same take, ``full_finish`` a ``--full-finish`` run and the
+    ratio of its wall time to the default run's (the two back to back)."""
     from scapecap.fit.frame import FitConfig
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -178,8 +180,14 @@ def bench(frames: int = 4, evaluations: int | None = None, jobs: int = 2, root: 
     take, track = prepare_take(root, frames)
     ev = FitConfig.evaluations if evaluations is None else int(evaluations)
     tag = "" if track == "cylinders" else f" (init {track})"
-    rows = _fit_rows(take, root / "out", ev, jobs, tag, [])
-    rows += floor_rows(take, root / "out")
+    base = _fit_rows(take, root / "out", ev, jobs, tag, [])
+    rows = base + floor_rows(take, root / "out")
+    if full_finish:
+        full = _fit_rows(take, root / "out-full-finish", ev, jobs, f"{tag} --full-finish", ["--full-finish"])
+        per = [r["value"] for r in (base[-1], full[-1])]  # the seconds-per-frame rows
+        rows += full + [{"name": f"fit{tag}: --full-finish time over the default's (the runs above, back to back)",
+                         "value": round(per[1] / per[0], 2) if per[0] > 0 else float("nan"), "unit": "x",
+                         "target": ""}]
     if shared:
         rows += _fit_rows(take, root / "out-shared", ev, jobs, f"{tag} --shared-shape", ["--shared-shape"])
     return rows

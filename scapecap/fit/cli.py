@@ -14,7 +14,7 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import click  # noqa: E402 - after the thread settings
 
-from scapecap.fit.frame import FitConfig  # noqa: E402
+from scapecap.fit.frame import FULL_FINISH_POLISH, FitConfig  # noqa: E402
 
 
 @click.command("fit")
@@ -31,8 +31,12 @@ from scapecap.fit.frame import FitConfig  # noqa: E402
 @click.option("--rounds", type=click.IntRange(min=1), default=FitConfig.rounds, show_default=True,
               help="Search rounds per frame, each from the best pose so far (1: the paper's single search).")
 @click.option("--particles", type=click.IntRange(min=4), default=FitConfig.particles, show_default=True)
-@click.option("--polish", type=click.FloatRange(min=0), default=FitConfig.polish, show_default=True,
-              help="CMA-ES polish of the best round, evaluations as a fraction of --evaluations (0: off).")
+@click.option("--polish", type=click.FloatRange(min=0), default=None,
+              help=f"CMA-ES polish of the best round, evaluations as a fraction of --evaluations (0: off; default "
+                   f"{FitConfig.polish:g}, {FULL_FINISH_POLISH:g} with --full-finish).")
+@click.option("--full-finish", is_flag=True,
+              help="The contour steps and the polish on the full-resolution mesh instead of the decimated one: "
+                   "about twice the time, arm spans less biased.")
 @click.option("--contour", type=click.IntRange(min=0), default=FitConfig.contour_iterations, show_default=True,
               help="Levenberg-Marquardt iterations on the silhouette contours after the rounds (0: off).")
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
@@ -46,8 +50,8 @@ from scapecap.fit.frame import FitConfig  # noqa: E402
               help="SCAPE model file (default: the embedded model).")
 @click.option("--track", "track_path", type=click.Path(dir_okay=False), default=None,
               help="Initial poses (default: TAKE/track/cylinders.json).")
-def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, polish, contour, a,
-            max_width, shared_shape, no_refine, force, model_path, track_path):
+def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, rounds, particles, polish, full_finish,
+            contour, a, max_width, shared_shape, no_refine, force, model_path, track_path):
     """Fit shape and pose to the silhouettes of TAKE (after track-cylinders).
 
     Writes out/fit/<frame>.json and .ply, out/overlays/<frame>.jpg, out/convergence.png and
@@ -57,8 +61,10 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
 
     from scapecap.fit.run import fit_take, summary_table
 
+    if polish is None:
+        polish = FULL_FINISH_POLISH if full_finish else FitConfig.polish
     config = FitConfig(evaluations=evaluations, rounds=rounds, particles=particles, polish=polish, refine=not no_refine,
-                       a=a, max_width=max_width, contour_iterations=contour)
+                       a=a, max_width=max_width, contour_iterations=contour, finish_level=2 if full_finish else 1)
     bar = tqdm(desc="fit", unit="frame", leave=True, delay=1.0)  # no bar for an input error at once
 
     def on_frame(frame, rec, err):

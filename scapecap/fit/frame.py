@@ -29,8 +29,9 @@ best pose so far, keeps the lowest full-resolution cost, moves that state by Lev
 steps on the distances between the model's and the image's silhouette contours
 (:func:`contour_refine_state`, :mod:`scapecap.fit.contour`: the step that finds the narrow valleys
 of shape and pose together, which on the synthesized walks halved the cost), and last polishes
-it with CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``), kept if the
-full-resolution cost goes down; its shape coordinates bring the pose along so that the joints
+it with CMA-ES at level 1 (:func:`scapecap.fit.refine.cma_search`, ``FitConfig.polish``; the contour
+steps and the polish at level 2 with ``FitConfig.finish_level``), kept if the full-resolution
+cost goes down; its shape coordinates bring the pose along so that the joints
 stay where they are (:func:`compensated_shape_basis`). The polish is there because the rounds
 end in kinks, not in minima: on two synthesized walks (8 frames) the true state (true pose, the
 truth's shape coefficients) cost 0.55-0.82 of the fitted one, and along the straight line from
@@ -67,6 +68,11 @@ from scapecap.fit.refine import cma_search, pattern_search
 from scapecap.fit.search import Stage, importance_search
 
 FORMAT_VERSION = 1
+
+#: ``--full-finish``'s polish (a fraction of the evaluations, :class:`FitConfig` ``finish_level``):
+#: an evaluation there costs about 3x one on the decimated mesh, and 0.3 at the full level measured
+#: as good an arm span as 0.8 in less time.
+FULL_FINISH_POLISH = 0.3
 
 
 _GROUP_WORDS = (
@@ -290,6 +296,24 @@ class FitConfig:
         goes on; on that take it picked the twin in 2 of the 4 frames, and the mean surface
         distance fell from 23.2 to 17.9 mm, the joint error from 201 to 100 mm (on a walk it
         picked none, for 1 s more per take of 4 frames).
+    finish_level : the level of the contour steps and the polish after the rounds: 1, the
+        decimated mesh at the medium image scale, or 2, the full mesh at full resolution
+        (``scapecap fit --full-finish``, with the polish at :data:`FULL_FINISH_POLISH`). The two
+        meshes lie within 0.5 mm of each other (posed), but they cover different boundary pixels,
+        and at about 8 mm a pixel (a 640x480 take) the arm span follows those pixels: from the
+        true state, the steps on the decimated mesh moved it by +11 and +19 mm, those on the
+        full mesh by -2 mm (a walk, 2 frames). On 3 synthesized walks x seeds 0-1 and the demo's
+        subject (4 frames each, seed 0), the full finish at a polish of 0.3 moved the arm span
+        error from -11 / -18, +14 / +14, +30 / +33 and +30 mm to -18 / -22, -1 / +5, +6 / +8 and
+        +16 mm (mean absolute 21 to 11 mm; signed mean +13 to -1 mm), the height errors stayed
+        within 4 mm, and the mean surface distance went from 1.7-2.6 to 2.2-2.8 mm; each take took
+        about 2x the time (wall 24-61 against 59-85 s, --jobs 2, runs not alternated). With the
+        polish of 0.8 at the full level the three walks measured -23, -1 and +8 mm in 1.25x the
+        time of 0.3; with the contour steps at the full level and no polish -7, +13 and +25 mm.
+        On 3 takes of distinct poses (seed 0) the surface distance went from 5.21 / 4.67 / 2.85 to
+        5.73 / 6.96 / 2.93 mm and the arm span error from +16 / +37 / -0 to +0 / -8 / -19 mm.
+        Hence not the default: twice the time for an arm span that is better on average, worse on
+        one walk and one pose take, and a surface a little farther off.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -336,6 +360,7 @@ class FitConfig:
     contour_iterations: int = 20
     contour_prior: float = 1.0
     contour_twin: bool = True
+    finish_level: int = 1
 
 
 def search_scale(cameras, max_width: int) -> float:
@@ -938,17 +963,17 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
               progress: Callable[[int], None] | None = None) -> FrameFit:
     """Fit shape and pose to one frame: ``config.rounds`` searches (:func:`fit_round`), each
     from the best pose and translation so far (the shape starts afresh at the grid); the lowest
-    full-resolution cost wins; then, at the medium level, the contour steps from that state and
-    from its front/back twin (:func:`contour_refine_state`, ``config.contour_iterations``; the
-    lower goes on) and the CMA-ES polish (``config.polish``); the result is kept if the
-    full-resolution cost goes down.
+    full-resolution cost wins; then, at the medium level (or the full one, ``config.finish_level``),
+    the contour steps from that state and from its front/back twin (:func:`contour_refine_state`,
+    ``config.contour_iterations``; the lower goes on) and the CMA-ES polish (``config.polish``);
+    the result is kept if the full-resolution cost goes down.
 
     Parameters and result as :func:`fit_round`; the record's evaluations, seconds and history
     cover every round, the contour steps and the polish (each round's curve after the previous
     one's, so the convergence plot shows the restart), ``rounds`` lists each round's
     {evaluations, cost, seconds}, ``contour`` (when on) holds {evaluations, iterations, gain,
     twin (whether the twin's steps won), kept} and ``polish`` {evaluations, gain, kept} (gains
-    at the medium level).
+    at the finish level).
     """
     t0 = time.perf_counter()
     best, rounds, history, spent, first_init = None, [], [], 0, None
@@ -973,18 +998,19 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     n_contour = int(config.contour_iterations)
     if n_polish > 0 or n_contour > 0:
         fns, liks = level_costs(model, likelihoods, space)
-        c1 = float(fns[1](x[None])[0])
-        history.append([spent + 1, c1, 1])
+        lv = int(config.finish_level)
+        c1 = float(fns[lv](x[None])[0])
+        history.append([spent + 1, c1, lv])
         spent += 1
         active = space.free(beta is not None)
         scale = refine_steps(space) * np.where(space.mask("shape"), config.cma_shape_scale, 1.0)
         xc, cc = x, c1
         if n_contour > 0:
-            views = contour_views(liks[1]) if getattr(liks[1], "observed", None) is not None else None
-            cr = contour_refine_state(model, liks[1], liks[2], space, fns[1], xc, cc, scale, active, n_contour,
+            views = contour_views(liks[lv]) if getattr(liks[lv], "observed", None) is not None else None
+            cr = contour_refine_state(model, liks[lv], liks[2], space, fns[lv], xc, cc, scale, active, n_contour,
                                       config.contour_prior, progress=progress, views=views)
             if cr is not None:
-                history.extend([spent + e, float(c), 1] for e, c in cr.history)
+                history.extend([spent + e, float(c), lv] for e, c in cr.history)
                 spent += cr.evaluations
                 rec["contour"] = {"evaluations": cr.evaluations, "iterations": cr.iterations,
                                   "gain": float(cc - cr.cost), "twin": False}
@@ -992,30 +1018,32 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                 tw = twin_state(model, space, x) if config.contour_twin else None
                 if tw is not None:  # the front/back twin of the rounds' result, through the same steps
                     tw = np.clip(tw, space.lower, space.upper)
-                    ct = float(fns[1](tw[None])[0])
-                    tr = contour_refine_state(model, liks[1], liks[2], space, fns[1], tw, ct, scale, active,
+                    ct = float(fns[lv](tw[None])[0])
+                    tr = contour_refine_state(model, liks[lv], liks[2], space, fns[lv], tw, ct, scale, active,
                                               n_contour, config.contour_prior, progress=progress, views=views)
                     spent += 1 + tr.evaluations
                     rec["contour"]["evaluations"] += 1 + tr.evaluations
                     if tr.cost < cc:
-                        history.extend([spent - tr.evaluations + e, float(c), 1] for e, c in tr.history
+                        history.extend([spent - tr.evaluations + e, float(c), lv] for e, c in tr.history
                                        if c < cc)
                         rec["contour"].update(gain=float(c1 - tr.cost), twin=True)
                         xc, cc = tr.x, tr.cost
         if n_polish > 0:
             basis = compensated_shape_basis(model, space, xc, scale, active) if config.cma_compensate else None
-            rr = cma_search(fns[1], xc, cc, scale, space.lower, space.upper, n_polish, rng,
+            rr = cma_search(fns[lv], xc, cc, scale, space.lower, space.upper, n_polish, rng,
                             sigma=config.cma_sigma, popsize=config.cma_popsize, active=active, progress=progress,
                             basis=basis)
-            history.extend([spent + e, float(c), 1] for e, c in rr.history)
+            history.extend([spent + e, float(c), lv] for e, c in rr.history)
             spent += rr.evaluations
             rec["polish"] = {"evaluations": rr.evaluations, "gain": float(cc - rr.cost)}
             xc, cc = rr.x, rr.cost
-        kept = False
+        kept, scored = False, cc < c1 and lv != 2  # at the full level cc is already the full cost
         if cc < c1:
-            cf = float(fns[2](xc[None])[0])
-            spent += 1
-            history.append([spent, cf, 2])
+            cf = cc
+            if scored:
+                cf = float(fns[2](xc[None])[0])
+                spent += 1
+                history.append([spent, cf, 2])
             if cf < rec["cost"]:
                 verts, state = state_record(model, liks[2], space, xc, cf)
                 rec.update(state)
@@ -1024,7 +1052,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         # to the polish's count, or to the contour refinement's without a polish
         last = "polish" if "polish" in rec else "contour"
         if last in rec:
-            rec[last]["evaluations"] += 1 + int(cc < c1)
+            rec[last]["evaluations"] += 1 + int(scored)
         for key in ("contour", "polish"):
             if key in rec:
                 rec[key]["kept"] = kept

@@ -416,3 +416,41 @@ def test_compensated_shape_basis_keeps_the_joints_nearer_than_the_shape_alone(sc
     assert np.all(moved_comp <= moved_raw + 1e-4) and moved_comp.sum() < 0.7 * moved_raw.sum()
     fixed = space.free(True)  # --shared-shape: no shape coordinate, no basis
     assert compensated_shape_basis(scape, space, x, sc, fixed) is None
+
+
+def test_the_full_finish_takes_the_contour_steps_and_the_polish_on_the_full_mesh():
+    """finish_level=2: the steps after the rounds are scored by the full-resolution likelihood
+    (history level 2, no separate scoring evaluation), the cost only goes down, and the count of
+    evaluations adds up; finish_level=1 keeps them on the decimated mesh."""
+    from fit_toy_take import TRUE_BETA
+
+    model = ToyModel()
+    cams = ring_cameras(3, (128, 96))
+    r = SilhouetteRenderer(cams, model.faces)
+    masks = r.render(model.mesh(TRUE_BETA, TRUE_POSE, TRUE_T))
+    r.release()
+    liks = (Likelihood(cams, masks, model.lowres.faces, 0.5), Likelihood(cams, masks, model.lowres.faces, 1.0),
+            Likelihood(cams, masks, model.faces, 1.0))
+    cfg = FitConfig(evaluations=200, particles=20, rounds=1, polish=0.0, contour_iterations=0)
+    start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
+    plain = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), cfg)
+    n = len(plain.record["history"])
+    runs = {}
+    for level in (1, 2):
+        c = replace(cfg, polish=0.3, contour_iterations=6, finish_level=level)
+        runs[level] = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), c)
+        rec = runs[level].record
+        after = [h[2] for h in rec["history"][n:]]
+        assert set(after) == ({2} if level == 2 else {1, 2})
+        assert rec["cost"] <= plain.record["cost"]
+        assert rec["evaluations"] == (plain.record["evaluations"] + rec["contour"]["evaluations"]
+                                      + rec["polish"]["evaluations"])
+        space = body_space(model)
+        b, p, t = space.split(runs[level].x)
+        assert rec["cost"] == pytest.approx(liks[2].cost(model.mesh(b, p, t)))
+    assert runs[2].record["contour"]["kept"] == (runs[2].record["cost"] < plain.record["cost"])
+    again = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3),
+                      replace(cfg, polish=0.3, contour_iterations=6, finish_level=2))
+    np.testing.assert_array_equal(again.x, runs[2].x)
+    for lk in liks:
+        lk.release()

@@ -142,3 +142,17 @@ def test_search_scale_caps_the_search_width(tmp_path):
     width = max(c.width for c in fitter.take.cameras)
     liks = fitter.likelihoods(masks, FitConfig(max_width=width // 2, coarse_scale=0.5))
     assert [lk.renderer.scale for lk in liks] == pytest.approx([0.25, 0.5, 1.0])
+
+
+def test_full_finish_polishes_on_the_full_mesh_at_its_own_budget(tmp_path):
+    take = make_toy_take(tmp_path / "t", n_frames=1)
+    r = invoke(take, "-o", tmp_path / "o", "--full-finish", "--contour", "4")
+    assert r.exit_code == 0, r.output
+    rec = json.loads((tmp_path / "o" / "fit" / "000000.json").read_text())
+    last = sum(x["evaluations"] for x in rec["rounds"])
+    assert {h[2] for h in rec["history"] if h[0] > last} == {2}
+    assert rec["polish"]["evaluations"] <= 0.3 * 100 + 12
+    r = invoke(take, "-o", tmp_path / "p", "--contour", "4")
+    rec = json.loads((tmp_path / "p" / "fit" / "000000.json").read_text())
+    last = sum(x["evaluations"] for x in rec["rounds"])
+    assert 1 in {h[2] for h in rec["history"] if h[0] > last} and rec["polish"]["evaluations"] > 0.3 * 100 + 12
