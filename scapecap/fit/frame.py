@@ -302,18 +302,18 @@ class FitConfig:
         0.5 mm of each other (posed), but they cover different boundary pixels, and at about 8 mm a
         pixel (a 640x480 take) the arm span follows those pixels: from the true state, the steps on
         the decimated mesh moved it by +11 and +19 mm, those on the full mesh by -2 mm (a walk, 2
-        frames). On 3 synthesized walks x seeds 0-1 and the demo's subject (4 frames each, the demo 5; seed 0 there),
-        the full finish at a polish of 0.3 moved the arm span error from -11 / -18, +14 / +14, +30 /
-        +33 and +30 mm to -18 / -22, -1 / +5, +6 / +8 and +16 mm (mean absolute 21 to 11 mm; signed
-        mean +13 to -1 mm), the height errors stayed within 4 mm, and the mean surface distance went
-        from 1.7-2.6 to 2.2-2.8 mm; each take took about 2x the time (wall 24-61 against 59-85 s,
-        --jobs 2, runs not alternated; 1.58x in the fit bench, back to back). With the polish of 0.8
-        at the full level the three walks measured -23, -1 and +8 mm in 1.2x the time of 0.3; with
-        the contour steps at the full level and no polish -7, +13 and +25 mm. On 3 takes of distinct
-        poses (seed 0) the surface distance went from 5.21 / 4.67 / 2.85 to 5.73 / 6.96 / 2.93 mm
-        and the arm span error from +16 / +37 / -0 to +0 / -8 / -19 mm. Hence not the default:
-        1.6-2x the time for an arm span that is better on average, worse on one walk and one pose
-        take, and a surface a little farther off.
+        frames). On 3 synthesized walks x seeds 0-1 and the demo's subject (4 frames each, the demo
+        5; seed 0 there), the full finish at a polish of 0.3 moved the arm span error from -11 /
+        -18, +14 / +14, +30 / +33 and +30 mm to -18 / -22, -1 / +5, +6 / +8 and +16 mm (mean
+        absolute 21 to 11 mm; signed mean +13 to -1 mm), the height errors stayed within 4 mm, and
+        the mean surface distance went from 1.7-2.6 to 2.2-2.8 mm; each take took about 2x the time
+        (wall 24-61 against 59-85 s, --jobs 2, runs not alternated; 1.58x in the fit bench, back to
+        back). With the polish of 0.8 at the full level the three walks measured -23, -1 and +8 mm
+        in 1.2x the time of 0.3; with the contour steps at the full level and no polish -7, +13 and
+        +25 mm. On 3 takes of distinct poses (seed 0) the surface distance went from 5.21 / 4.67 /
+        2.85 to 5.73 / 6.96 / 2.93 mm and the arm span error from +16 / +37 / -0 to +0 / -8 / -19
+        mm. Hence not the default: 1.6-2x the time for an arm span that is better on average, worse
+        on one walk and one pose take, and a surface a little farther off.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
