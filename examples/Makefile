@@ -5,7 +5,8 @@
 #   make -C examples                      # every folder under examples/ that has frames/
 #
 # A take needs frames/ (or videos/), background/ and a calibration in the take or a parent folder.
-# Set SCAPECAP to the tool (default: the repository's virtual environment) and the options below.
+# Set SCAPECAP to the tool (default: the repository's virtual environment) and the options below;
+# FIT_FLAGS goes to every fit as it is (e.g. FIT_FLAGS=--full-finish).
 
 SCAPECAP ?= $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../.venv/bin/scapecap)
 TAKES ?= $(patsubst %/frames,%,$(wildcard $(abspath $(dir $(lastword $(MAKEFILE_LIST))))/*/frames))
@@ -13,6 +14,7 @@ VIEWS ?= 4
 EVALUATIONS ?= 1250
 SEED ?= 0
 JOBS_PER_TAKE ?= 1
+FIT_FLAGS ?=
 
 MASKS := $(addsuffix /masks/summary.json,$(TAKES))
 TRACKS := $(addsuffix /track/cylinders.json,$(TAKES))
@@ -37,7 +39,7 @@ export: $(EXPORTS)
 	$(SCAPECAP) track-cylinders $* --seed $(SEED) --force
 
 %/out/summary.json: %/track/cylinders.json
-	$(SCAPECAP) fit $* --views $(VIEWS) --evaluations $(EVALUATIONS) --seed $(SEED) --jobs $(JOBS_PER_TAKE) --force
+	$(SCAPECAP) fit $* --views $(VIEWS) --evaluations $(EVALUATIONS) --seed $(SEED) --jobs $(JOBS_PER_TAKE) --force $(FIT_FLAGS)
 
 %/out/measurements.json: %/out/summary.json
 	$(SCAPECAP) measure $*/out --tpose
