@@ -300,11 +300,11 @@ class FitConfig:
         mesh at the medium image scale, or 2, the full mesh at full resolution (``scapecap fit
         --full-finish``, with the polish at :data:`FULL_FINISH_POLISH`). The two meshes lie within
         0.5 mm of each other (posed), but they cover different boundary pixels, and at about 8 mm a
-        pixel (a 640x480 take) the arm span follows those pixels: from the true state, the steps on
-        the decimated mesh moved it by +11 and +19 mm, those on the full mesh by -2 mm (a walk, 2
-        frames). On 3 synthesized walks x seeds 0-1 and the demo's subject (4 frames each, the demo
-        5; seed 0 there), the full finish at a polish of 0.3 moved the arm span error from -11 /
-        -18, +14 / +14, +30 / +33 and +30 mm to -18 / -22, -1 / +5, +6 / +8 and +16 mm (mean
+        pixel (a 640x480 take) the arm span follows those pixels: from the true state, the contour
+        steps on the decimated mesh moved it by +11 and +19 mm, those on the full mesh by -2 mm (a
+        walk, 2 frames). On 3 synthesized walks x seeds 0-1 and the demo's subject (4 frames each,
+        the demo 5; seed 0 there), the full finish at a polish of 0.3 moved the arm span error from
+        -11 / -18, +14 / +14, +30 / +33 and +30 mm to -18 / -22, -1 / +5, +6 / +8 and +16 mm (mean
         absolute 21 to 11 mm; signed mean +13 to -1 mm), the height errors stayed within 4 mm, and
         the mean surface distance went from 1.7-2.6 to 2.2-2.8 mm; each take took about 2x the time
         (wall 24-61 against 59-85 s, --jobs 2, runs not alternated; 1.58x in the fit bench, back to
