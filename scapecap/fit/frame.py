@@ -999,9 +999,11 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     if n_polish > 0 or n_contour > 0:
         fns, liks = level_costs(model, likelihoods, space)
         lv = int(config.finish_level)
-        c1 = float(fns[lv](x[None])[0])
-        history.append([spent + 1, c1, lv])
-        spent += 1
+        own = lv != 2  # below the full level the finish has its own first cost; at it, the rounds' score
+        c1 = float(fns[lv](x[None])[0]) if own else float(rec["cost"])
+        if own:
+            history.append([spent + 1, c1, lv])
+            spent += 1
         active = space.free(beta is not None)
         scale = refine_steps(space) * np.where(space.mask("shape"), config.cma_shape_scale, 1.0)
         xc, cc = x, c1
@@ -1037,7 +1039,7 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
             spent += rr.evaluations
             rec["polish"] = {"evaluations": rr.evaluations, "gain": float(cc - rr.cost)}
             xc, cc = rr.x, rr.cost
-        kept, scored = False, cc < c1 and lv != 2  # at the full level cc is already the full cost
+        kept, scored = False, cc < c1 and own  # at the full level cc is already the full cost
         if cc < c1:
             cf = cc
             if scored:
@@ -1048,11 +1050,11 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                 verts, state = state_record(model, liks[2], space, xc, cf)
                 rec.update(state)
                 x, kept = xc, True
-        # the block's scoring evaluations (the medium cost first, the full-resolution check) go
-        # to the polish's count, or to the contour refinement's without a polish
+        # the block's scoring evaluations (the medium cost first, the full-resolution check; none
+        # at the full level) go to the polish's count, or to the contour refinement's without one
         last = "polish" if "polish" in rec else "contour"
         if last in rec:
-            rec[last]["evaluations"] += 1 + int(scored)
+            rec[last]["evaluations"] += int(own) + int(scored)
         for key in ("contour", "polish"):
             if key in rec:
                 rec[key]["kept"] = kept

@@ -32,9 +32,10 @@ def make_toy_take(root, n_frames=2, size_wh=(120, 90), empty=()):
     return root
 
 
-def toy_likelihoods():
+def toy_likelihoods(medium: bool = False):
     """The toy model at TRUE_BETA / TRUE_POSE / TRUE_T rendered into 3 small views, and its two
-    likelihood levels (low-resolution mesh at half scale, full mesh): (model, (coarse, fine))."""
+    likelihood levels (low-resolution mesh at half scale, full mesh): (model, (coarse, fine));
+    ``medium``: three, with the low-resolution mesh at full scale between them."""
     from scapecap.render.cost import Likelihood
 
     model = ToyModel()
@@ -42,4 +43,5 @@ def toy_likelihoods():
     r = SilhouetteRenderer(cams, model.faces)
     masks = r.render(model.mesh(TRUE_BETA, TRUE_POSE, TRUE_T))
     r.release()
-    return model, (Likelihood(cams, masks, model.lowres.faces, 0.5), Likelihood(cams, masks, model.faces, 1.0))
+    mid = (Likelihood(cams, masks, model.lowres.faces, 1.0),) if medium else ()
+    return model, (Likelihood(cams, masks, model.lowres.faces, 0.5), *mid, Likelihood(cams, masks, model.faces, 1.0))

@@ -422,15 +422,7 @@ def test_the_full_finish_takes_the_contour_steps_and_the_polish_on_the_full_mesh
     """finish_level=2: the steps after the rounds are scored by the full-resolution likelihood
     (history level 2, no separate scoring evaluation), the cost only goes down, and the count of
     evaluations adds up; finish_level=1 keeps them on the decimated mesh."""
-    from fit_toy_take import TRUE_BETA
-
-    model = ToyModel()
-    cams = ring_cameras(3, (128, 96))
-    r = SilhouetteRenderer(cams, model.faces)
-    masks = r.render(model.mesh(TRUE_BETA, TRUE_POSE, TRUE_T))
-    r.release()
-    liks = (Likelihood(cams, masks, model.lowres.faces, 0.5), Likelihood(cams, masks, model.lowres.faces, 1.0),
-            Likelihood(cams, masks, model.faces, 1.0))
+    model, liks = toy_likelihoods(medium=True)
     cfg = FitConfig(evaluations=200, particles=20, rounds=1, polish=0.0, contour_iterations=0)
     start = TRUE_POSE + np.array([0.15, 0.1, -0.2, 0.2, 0.15, -0.15, 0.2])
     plain = fit_frame(model, liks, start, TRUE_T + 0.03, np.random.default_rng(3), cfg)
