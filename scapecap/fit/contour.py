@@ -146,7 +146,8 @@ class ContourResult:
 def contour_refine(cost_fn: Callable[[np.ndarray], np.ndarray], mesh_fn, render_fn, views, x0, cost0: float,
                    scale, lower, upper, active, iterations: int = 20, huber: float = 2.0, damping: float = 1e-2,
                    steps=(1.0, 0.5, 0.25), h: float = 0.05, patience: int = 3, prior_std=None,
-                   prior_weight: float = 1.0, progress: Callable[[int], None] | None = None) -> ContourResult:
+                   prior_weight: float = 1.0, progress: Callable[[int], None] | None = None,
+                   jacobian_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> ContourResult:
     """Levenberg-Marquardt on the contour residuals, each step kept only if ``cost_fn`` drops.
 
     cost_fn : (N, D) -> (N,) the silhouette cost. mesh_fn : (N, D) -> (N, V, 3) meshes, meters.
@@ -159,10 +160,14 @@ def contour_refine(cost_fn: Callable[[np.ndarray], np.ndarray], mesh_fn, render_
     std per dim about 0 (inf: none): each prior dim adds the residual ``x / prior_std`` with
     weight ``prior_weight`` (in squared pixels per squared std), so the directions the contours
     cannot see stay near the prior mean (the cost of the kept steps has no prior). patience : stop after this many iterations in a
-    row without a kept step.
+    row without a kept step. jacobian_fn : (N, D) -> (N, V, 3), optional, a cheaper stand-in for
+    ``mesh_fn`` in the finite differences (e.g. a low-resolution model's meshes mapped onto the
+    full vertices): the rim and the residuals still come from ``mesh_fn``'s mesh, and since a
+    step is kept only if ``cost_fn`` drops, an approximate Jacobian only changes the proposals.
 
     Each iteration spends one render (the rim) and ``len(steps)`` cost evaluations, all counted
-    in ``evaluations``, and ``n + 1`` meshes (n active dims) for the Jacobian.
+    in ``evaluations``, and ``n + 1`` meshes (n active dims) for the Jacobian (of ``jacobian_fn``
+    if given, plus one of ``mesh_fn``).
     """
     x0 = np.asarray(x0, np.float64)
     idx = np.flatnonzero(np.asarray(active, bool))
@@ -178,11 +183,16 @@ def contour_refine(cost_fn: Callable[[np.ndarray], np.ndarray], mesh_fn, render_
         xs = np.repeat(x[None], n + 1, axis=0)
         xs[1 + np.arange(n), idx] += h * sc  # row k + 1: coordinate k moved by h units
         xs = np.clip(xs, lower, upper)
-        meshes = np.asarray(mesh_fn(xs), np.float64)
+        if jacobian_fn is None:
+            meshes = np.asarray(mesh_fn(xs), np.float64)
+            base = meshes[0]
+        else:
+            meshes = np.asarray(jacobian_fn(xs), np.float64)
+            base = np.asarray(mesh_fn(xs[:1]), np.float64)[0]
         dverts = (meshes[1:] - meshes[0]) / h
-        masks = render_fn(meshes[0])
+        masks = render_fn(base)
         ev += 1
-        r, J = residuals_and_jacobian(views, masks, meshes[0], dverts)
+        r, J = residuals_and_jacobian(views, masks, base, dverts)
         if r.size < n:
             break
         a = np.abs(r)

@@ -314,6 +314,13 @@ class FitConfig:
         2.85 to 5.73 / 6.96 / 2.93 mm and the arm span error from +16 / +37 / -0 to +0 / -8 / -19
         mm. Hence not the default: 1.6-2x the time for an arm span that is better on average, worse
         on one walk and one pose take, and a surface a little farther off.
+    lowres_jacobian : at the full finish, the contour steps take their finite-difference Jacobian
+        from the decimated model's meshes mapped onto the full vertices (``lowres.upsample``)
+        instead of 60-70 full meshes an iteration; the rim, the residuals and the kept steps' costs
+        stay on the full mesh. On a walk's frame the Jacobian's meshes took 61 against 448 ms
+        (and a take's full-finish fit 48 against 56 s wall, 38 s at the default finish); on 3 walks
+        (seed 0) the arm span error measured -16 / -4 / +11 mm against -18 / -1 / +6 with the
+        full meshes' Jacobian, surface distance 2.26 / 2.66 / 2.77 against 2.20 / 2.66 / 2.65 mm.
     limb_partitions : search each limb (l/r arm, l/r leg) in its own partition instead of all
         limbs at once. Off by default: at 1,500 evaluations each limb then gets only 3-4
         iterations, and on a synthesized take all limbs at once was as good or slightly better
@@ -361,6 +368,7 @@ class FitConfig:
     contour_prior: float = 1.0
     contour_twin: bool = True
     finish_level: int = 1
+    lowres_jacobian: bool = True
 
 
 def search_scale(cameras, max_width: int) -> float:
@@ -1010,7 +1018,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
         if n_contour > 0:
             views = contour_views(liks[lv]) if getattr(liks[lv], "observed", None) is not None else None
             cr = contour_refine_state(model, liks[lv], liks[2], space, fns[lv], xc, cc, scale, active, n_contour,
-                                      config.contour_prior, progress=progress, views=views)
+                                      config.contour_prior, progress=progress, views=views,
+                                      lowres_jacobian=config.lowres_jacobian)
             if cr is not None:
                 history.extend([spent + e, float(c), lv] for e, c in cr.history)
                 spent += cr.evaluations
@@ -1022,7 +1031,8 @@ def fit_frame(model, likelihoods: Sequence, init_pose, init_translation, rng: np
                     tw = np.clip(tw, space.lower, space.upper)
                     ct = float(fns[lv](tw[None])[0])
                     tr = contour_refine_state(model, liks[lv], liks[2], space, fns[lv], tw, ct, scale, active,
-                                              n_contour, config.contour_prior, progress=progress, views=views)
+                                              n_contour, config.contour_prior, progress=progress, views=views,
+                                              lowres_jacobian=config.lowres_jacobian)
                     spent += 1 + tr.evaluations
                     rec["contour"]["evaluations"] += 1 + tr.evaluations
                     if tr.cost < cc:
@@ -1094,13 +1104,16 @@ def level_model(model, likelihood, fine_likelihood) -> tuple:
 
 def contour_refine_state(model, likelihood, fine_likelihood, space: BodySpace, cost_fn, x: np.ndarray, cost: float,
                          scale: np.ndarray, active: np.ndarray, iterations: int, prior_weight: float = 1.0,
-                         progress=None, views=None):
+                         progress=None, views=None, lowres_jacobian: bool = False):
     """:func:`scapecap.fit.contour.contour_refine` of state ``x`` (D,) at ``likelihood``'s level
     (``cost_fn``, its batch cost, as :func:`level_costs` builds it: the low-resolution mesh unless
     ``likelihood`` is ``fine_likelihood``), in ``scale`` units over the ``active`` dims, with the
     shape prior N(0, beta_std^2) at ``prior_weight`` squared pixels per squared std.
 
     ``views``: :func:`contour_views` of ``likelihood``, when already made (else made here).
+    ``lowres_jacobian``: at the full level, take the finite-difference Jacobian from the
+    low-resolution model's meshes mapped onto the full vertices (``model.lowres.upsample``)
+    instead of full meshes (ignored when the level draws the low mesh or there is none).
     None when the likelihood offers no observed silhouettes and renderer to work with
     (``observed`` and ``render``, as :class:`scapecap.render.cost.Likelihood`).
     """
@@ -1114,10 +1127,20 @@ def contour_refine_state(model, likelihood, fine_likelihood, space: BodySpace, c
         b, p, t = space.split(np.atleast_2d(xs))
         return mesh_model.meshes(b if bmap is None else b @ bmap.T, p, t)
 
+    jacobian = None
+    low = getattr(model, "lowres", None)
+    if lowres_jacobian and mesh_model is model and getattr(low, "bary_faces", None) is not None:
+        lmap = lowres_beta_map(model)
+
+        def jacobian(xs):  # (N, D) -> (N, V, 3): low-resolution meshes on the full vertices
+            b, p, t = space.split(np.atleast_2d(xs))
+            return low.upsample(low.meshes(b if lmap is None else b @ lmap.T, p, t))
+
     views = contour_views(likelihood) if views is None else views
     prior_std = np.concatenate([space.beta_std, np.full(space.dim - space.n_betas, np.inf)])
     return contour_refine(cost_fn, meshes, likelihood.render, views, x, cost, scale, space.lower, space.upper, active,
-                          iterations=iterations, prior_std=prior_std, prior_weight=prior_weight, progress=progress)
+                          iterations=iterations, prior_std=prior_std, prior_weight=prior_weight, progress=progress,
+                          jacobian_fn=jacobian)
 
 
 def contour_views(likelihood) -> list:

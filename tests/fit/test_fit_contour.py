@@ -113,6 +113,38 @@ def test_contour_refinement_finds_the_shape_and_pose_together(scape, scape_truth
     assert fixed.cost <= c0
 
 
+def test_contour_steps_on_the_full_mesh_with_the_low_resolution_jacobian(scape, scape_truth, monkeypatch):
+    """At the full level with ``lowres_jacobian``, the finite differences come from the
+    low-resolution model (mapped onto the full vertices): the full model draws one mesh an
+    iteration, and the steps still lower the cost and move the shape towards the truth."""
+    space, x, liks = scape_truth
+    fns, _ = level_costs(scape, liks, space)
+    start = x.copy()
+    start[:space.n_betas] = 0.0
+    start[space.n_betas:] += np.random.default_rng(0).normal(0, 0.03, space.dim - space.n_betas)
+    c0 = float(fns[2](start[None])[0])
+    scale = refine_steps(space) * np.where(space.mask("shape"), 3.0, 1.0)
+    full_batches, low_batches = [], []
+    full_meshes, low_meshes = type(scape).meshes, type(scape.lowres).meshes
+
+    def spy(self, betas, *a, **k):
+        (low_batches if self is scape.lowres else full_batches).append(np.atleast_2d(betas).shape[0])
+        return (low_meshes if self is scape.lowres else full_meshes)(self, betas, *a, **k)
+
+    monkeypatch.setattr(type(scape), "meshes", spy)
+    res = contour_refine_state(scape, liks[2], liks[2], space, fns[2], start, c0, scale, space.free(False), 8,
+                               lowres_jacobian=True)
+    monkeypatch.undo()
+    n = int(space.free(False).sum())
+    assert res.iterations >= 2 and low_batches.count(n + 1) == res.iterations  # one Jacobian an iteration
+    assert max(full_batches) <= 3  # the iteration's own mesh, and the batches of 3 steps the cost draws
+    assert res.cost < 0.3 * c0, (res.cost, c0)  # measured 0.10
+    zero = np.zeros(scape.n_dof), np.zeros(3)
+    rest = lambda s: scape.mesh(s[:space.n_betas], *zero)  # noqa: E731
+    d = lambda s: float(np.linalg.norm(rest(s) - rest(x), axis=1).mean())  # noqa: E731
+    assert d(res.x) < 0.65 * d(start), (d(res.x), d(start))  # measured 15.2 against 28.6 mm
+
+
 def test_contour_refinement_keeps_the_start_when_no_step_lowers_the_cost():
     calls = []
 
