@@ -64,6 +64,7 @@ def command(board_images, board_path, output, floor_image, truth, print_board, p
     if board_images is None:
         raise InputError("calibrate: give the board image folder (BOARD_IMAGES/<cam>/*.png), or --print-board")
     output = output or Path("calibration.yaml")
+    known = read_calibration(truth) if truth is not None else None  # a bad --truth fails before the work
     cams, files = board_image_files(board_images)
     total = sum(len(v) for v in files.values())
     with tqdm(total=total, desc="detect", unit="img", leave=False) as bar:
@@ -72,12 +73,12 @@ def command(board_images, board_path, output, floor_image, truth, print_board, p
     result = calibrate_rig(board, detections, sizes, cams, floor_image, rejected, fix_k3=not k3, min_images=min_images)
     for w in result.warnings:
         click.echo(f"warning: {w}", err=True)
+    errs = camera_errors(result.cameras, known) if known is not None else None
     write_calibration(output, result.cameras, result.metadata(board))
     rows = [[r.name, len(r.images_used), len(r.images_without_board), len(r.images_rejected),
              _fmt(r.rms_intrinsics_px), _fmt(r.rms_before_px), _fmt(r.rms_after_px)] for r in result.reports]
     click.echo(_table(["camera", "images", "no board", "rejected", "rms intr px", "rms before px", "rms after px"], rows))
-    if truth is not None:
-        errs = camera_errors(result.cameras, read_calibration(truth))
+    if errs is not None:
         click.echo("")
         click.echo("errors against " + str(truth))
         click.echo(_table(["camera", "focal %", "principal px", "centre mm", "rotation deg"],

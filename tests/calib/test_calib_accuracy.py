@@ -145,6 +145,12 @@ def test_cli_errors(tmp_path):
     assert isinstance(r.exception, InputError) and "board image folder not found" in str(r.exception)
     r = CliRunner().invoke(command, ["--board", BOARD])
     assert isinstance(r.exception, InputError)
+    # a --truth that cannot be read stops the command before the calibration, and nothing is written
+    (tmp_path / "boards" / "cam0").mkdir(parents=True)
+    out = tmp_path / "calibration.yaml"
+    r = CliRunner().invoke(command, [str(tmp_path / "boards"), "--board", BOARD, "-o", str(out),
+                                     "--truth", str(tmp_path / "nope.yaml")])
+    assert isinstance(r.exception, InputError) and "nope.yaml" in str(r.exception) and not out.exists()
 
 
 def test_cli_print_board(tmp_path):
