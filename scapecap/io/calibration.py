@@ -51,7 +51,11 @@ def _check_names(path, cameras):
 
 # ---------------------------------------------------------------------------- scapecap yaml
 def read_calibration_yaml(path) -> tuple[list[Camera], dict]:
-    """Read a scapecap ``calibration.yaml``. Returns (cameras, metadata)."""
+    """Read a scapecap ``calibration.yaml``. Returns (cameras, metadata).
+
+    Beside the format's 3x3 ``K`` and ``R``, a flat list of 9 numbers (row by row) is read as K and
+    3 numbers as R's Rodrigues vector; ``t`` may be a column; ``dist`` may be missing (none).
+    """
     path = Path(path)
     doc = read_yaml(path)
     if not isinstance(doc, dict):
@@ -76,9 +80,15 @@ def read_calibration_yaml(path) -> tuple[list[Camera], dict]:
             t = np.asarray(fields["t"], dtype=np.float64) * scale
         except (TypeError, ValueError):
             raise InputError(f"{path}: {where}: t: not a list of numbers") from None
+        K = _num(path, where, "K", fields["K"])
+        R = _num(path, where, "R", fields["R"])
+        if K.size == 9:  # also a flat list of 9, row by row
+            K = K.reshape(3, 3)
+        if R.size == 3 and np.all(np.isfinite(R)):  # also a Rodrigues vector (as OpenCV and Anipose write)
+            R = cv2.Rodrigues(R.reshape(3, 1))[0]
         cameras.append(
-            _camera(path, where, name=str(name), size_wh=fields["image_size"], K=_num(path, where, "K", fields["K"]),
-                    dist=_num(path, where, "dist", e.get("dist", [0, 0, 0, 0, 0])), R=_num(path, where, "R", fields["R"]), t=t)
+            _camera(path, where, name=str(name), size_wh=fields["image_size"], K=K,
+                    dist=_num(path, where, "dist", e.get("dist", [0, 0, 0, 0, 0])), R=R, t=t)
         )
     _check_names(path, cameras)
     return cameras, dict(doc.get("metadata") or {})

@@ -103,6 +103,25 @@ def test_yaml_in_millimetres(tmp_path):
     assert_same(cams, read_calibration(p))
 
 
+def test_yaml_with_a_flat_K_a_rodrigues_R_a_column_t_and_no_dist(tmp_path):
+    cams = rig()
+    p = write_calibration(tmp_path / "c.yaml", cams)
+    doc = yaml.safe_load(p.read_text())
+    for c, cam in zip(doc["cameras"], cams):
+        c["K"] = np.asarray(c["K"]).ravel().tolist()
+        c["R"] = cv2.Rodrigues(cam.R)[0].ravel().tolist()
+        c["t"] = [[v] for v in c["t"]]
+    del doc["cameras"][0]["dist"]
+    p.write_text(yaml.safe_dump(doc))
+    back = read_calibration(p)
+    for a, b in zip(cams, back):
+        np.testing.assert_array_equal(a.K, b.K)
+        np.testing.assert_allclose(a.R, b.R, atol=1e-12)
+        np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(back[0].dist, np.zeros(5))
+    np.testing.assert_array_equal(back[1].dist, cams[1].dist)
+
+
 def _yaml_doc(tmp_path):
     p = write_calibration(tmp_path / "calibration.yaml", rig())
     return p, yaml.safe_load(p.read_text())
