@@ -206,18 +206,23 @@ class FitConfig:
         that stage. ``scan_lengths`` adds the limb-length moves (:func:`length_candidates`:
         longer or shorter upper arms and thighs, the hands and feet kept in place).
         ``scan_arms`` first tries each arm in the poses of a coarse grid over the shoulder and
-        the elbow (:func:`arm_scan`), in the first round only and on top of the budget (36
-        evaluations an arm): the move for a forearm the tracker left hidden in the torso's
+        the elbow (:func:`arm_scan`), in the first round only and on top of the budget (60
+        evaluations an arm; 36 before the grid reached overhead): the move for a forearm the tracker left hidden in the torso's
         silhouette while the observed one sticks out. On two synthesized takes where the tracker
         had a forearm wrong (a walk, the poses take; seed 0) the surface distance went from 14.1
         to 11.5 and from 13.5 to 12.2 mm, the joint error from 46 to 35 and from 50 to 37 mm; on
         two walks without it, 8.4 -> 8.4 and 7.1 -> 7.2 mm. Out of the next stage's budget, and in
         every round, it cost those walks 7-12 % in final cost. ``scan_legs`` does the same for
-        each leg over :data:`LEG_GRID` (hip flexion and abduction, knee; 27 evaluations a leg): on
+        each leg over :data:`LEG_GRID` (hip flexion and abduction, knee; 36 evaluations a leg): on
         the poses take with a poor track (seed 0) it found a leg lifted and bent that the track
         had hanging, and the mean surface distance went from 17.9 to 14.3 mm, the joint error from
         100 to 71 mm, precision / recall from 89.2 / 90.9 to 92.6 / 94.4 %; on three walks it
         changed nothing (no leg candidate won).
+        The grids reach a high kick (hip flexion 1.5 rad) and arms overhead (abduction 1.5 and 2.1
+        rad from the A-pose); when a limb moved, a second pass scans them all again (each also
+        back to its start). On a synthesized pose take (seed 33) the kick's frame went from 26.7
+        to 2.9 mm surface distance (joint error 197 to 8 mm); on a take of raised arms, the frame
+        with both arms overhead from 13.5 to 2.1 mm (64 to 7 mm), its other frames within 0.1 mm.
     rounds : searches per frame (:func:`fit_frame`), each from the best pose and translation so
         far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
@@ -757,9 +762,9 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
 
 
 #: grid of :func:`arm_candidates`, radians (A-pose = 0: shoulder flex forward, abd sideways up)
-ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 0.8), "elbow_flex": (-0.2, 0.6, 1.4)}
+ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 0.8, 1.5, 2.1), "elbow_flex": (-0.2, 0.6, 1.4)}
 #: The same for each leg (``scan_legs``): a leg kicked or lifted that the tracker left hanging.
-LEG_GRID = {"hip_flex": (-0.3, 0.3, 0.9), "hip_abd": (-0.1, 0.3, 0.7), "knee_flex": (0.0, 0.7, 1.4)}
+LEG_GRID = {"hip_flex": (-0.3, 0.3, 0.9, 1.5), "hip_abd": (-0.1, 0.3, 0.7), "knee_flex": (0.0, 0.7, 1.4)}
 
 
 def limb_grids(config: FitConfig) -> tuple:
@@ -893,36 +898,51 @@ def chain_scans(cost_fn, model, space: BodySpace, x: np.ndarray, cost: float, sw
 
 
 def arm_scan(cost_fn, check_fn, model, space: BodySpace, x: np.ndarray, cost: float, progress=None,
-             grids=None) -> tuple[np.ndarray, float, int, list]:
+             grids=None, passes: int = 2) -> tuple[np.ndarray, float, int, list]:
     """For each limb the best of :func:`arm_candidates` under the batch ``cost_fn``, kept where it
     lowers ``cost`` and ``check_fn`` (a finer level) agrees that it beats the current state (the
     coarse level alone takes an arm folded against the torso for a better one too often). Each
     limb's candidates start from the state the previous limb left. ``grids``: the grids to scan,
     one limb pair (left, right) each (default ``(ARM_GRID,)``; add ``LEG_GRID`` for the legs).
+    ``passes``: when a limb moved, the limbs are scanned again (up to this many passes in all),
+    so that a limb moved to cover another's silhouette (an arm swung over a kicked leg the
+    tracker left hanging) goes back once that one is in place: a later pass also tries each
+    limb's angles as they were at the start.
 
     Returns (x (D,), cost under cost_fn, evaluations of both functions, history [(evaluations,
-    best cost)]).
+    best cost)], one entry per limb and pass).
     """
     x, cost = np.array(x, dtype=np.float64), float(cost)
+    x0, names = x.copy(), list(space.names)
     evals, hist = 0, []
     limbs = [(g, side) for g in (grids if grids is not None else (ARM_GRID,)) for side in (0, 1)]
-    for grid, side in limbs:
-        found = arm_candidates(model, space, x, grid)
-        if side >= len(found):
-            continue
-        cand = found[side]
-        e0 = evals
-        c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
-        evals += len(cand)
-        i = int(np.argmin(c))
-        if c[i] < cost:
-            pair = np.asarray(check_fn(np.stack([x, cand[i]])), dtype=np.float64).reshape(2)
-            evals += 2
-            if pair[1] < pair[0]:
-                x, cost = cand[i].copy(), float(c[i])
-        if progress is not None:
-            progress(evals - e0)
-        hist.append((evals, cost))
+    for k in range(max(1, int(passes))):
+        moved = False
+        for grid, side in limbs:
+            found = arm_candidates(model, space, x, grid)
+            if side >= len(found):
+                continue
+            cand = found[side]
+            if k > 0:  # a later pass may also put the limb back where it started
+                idx = [names.index(f"{'lr'[side]}_{g}") for g in grid]
+                back = x.copy()
+                back[idx] = x0[idx]
+                if np.any(back != x):
+                    cand = np.concatenate([cand, back[None]])
+            e0 = evals
+            c = np.asarray(cost_fn(cand), dtype=np.float64).reshape(len(cand))
+            evals += len(cand)
+            i = int(np.argmin(c))
+            if c[i] < cost:
+                pair = np.asarray(check_fn(np.stack([x, cand[i]])), dtype=np.float64).reshape(2)
+                evals += 2
+                if pair[1] < pair[0]:
+                    x, cost, moved = cand[i].copy(), float(c[i]), True
+            if progress is not None:
+                progress(evals - e0)
+            hist.append((evals, cost))
+        if not moved:
+            break
     return x, cost, evals, hist
 
 

@@ -301,7 +301,7 @@ def test_arm_scan_brings_back_a_forearm_left_in_the_wrong_place(scape, scape_fra
     fine = batch_cost(scape, liks[2], space)
     xa, ca, na, hist = arm_scan(cost, fine, scape, space, wrong, c0)
     xc, cc, _, _ = chain_scans(cost, scape, space, wrong, c0, lengths=False)
-    assert ca < c0 and ca < cc and len(hist) == 2 and na >= sum(len(c) for c in cands)
+    assert ca < c0 and ca < cc and len(hist) in (2, 4) and na >= sum(len(c) for c in cands)  # a pass per move
     assert wrist_error(xa) < 0.5 * wrist_error(wrong) and wrist_error(xa) < wrist_error(xc)
     assert fine(xa[None])[0] < fine(wrong[None])[0]
     # a state that is already right stays as it is
@@ -340,10 +340,49 @@ def test_leg_grid_lifts_a_leg_the_tracker_left_hanging(scape):
     c0 = float(cost(hanging[None])[0])
     xa, ca, _, _ = arm_scan(cost, check, scape, space, hanging, c0)
     xl, cl, na, hist = arm_scan(cost, check, scape, space, hanging, c0, grids=(ARM_GRID, LEG_GRID))
-    assert len(hist) == 4 and na >= 2 * np.prod([len(v) for v in LEG_GRID.values()])
+    assert len(hist) in (4, 8) and na >= 2 * np.prod([len(v) for v in LEG_GRID.values()])
     assert cl < 0.7 * c0 and cl < ca
     assert abs(xl[names.index("l_hip_flex")] - 0.9) < 0.35 and abs(xl[names.index("l_knee_flex")] - 1.3) < 0.45
     for lk in liks:
+        lk.release()
+
+
+@pytest.mark.parametrize("true, hanging", [
+    # a high kick: the leg straight out in front (beyond the grid's old top of 0.9 rad)
+    ({"l_hip_flex": 1.6, "l_knee_flex": 0.0}, {"l_hip_flex": 0.1, "l_knee_flex": 0.1}),
+    # both arms raised overhead, out to the sides (the grid's old top was about level)
+    ({"l_shoulder_abd": 2.0, "r_shoulder_abd": 2.0, "l_shoulder_flex": 0.0, "r_shoulder_flex": 0.0,
+      "l_elbow_flex": 0.2, "r_elbow_flex": 0.2},
+     {"l_shoulder_abd": -0.3, "r_shoulder_abd": -0.3, "l_elbow_flex": 0.2, "r_elbow_flex": 0.2}),
+], ids=["kick", "arms-up"])
+def test_limb_grids_reach_a_high_kick_and_arms_overhead(scape, true, hanging):
+    """Limbs far from where a tracker left them: the grids of ``arm_scan`` reach them (on a
+    synthesized pose take the kick's frame went from 26.7 to 2.9 mm surface distance, a frame
+    with both arms overhead from 13.5 to 2.1 mm)."""
+    from scapecap.fit.frame import ARM_GRID, LEG_GRID, arm_scan, batch_cost, lowres_beta_map
+
+    space = body_space(scape)
+    names = list(space.names)
+    x = _walking_state(space)
+    for k, v in true.items():
+        x[names.index(k)] = v
+    start = x.copy()
+    for k, v in hanging.items():
+        start[names.index(k)] = v
+    cams = ring_cameras(4, (200, 150), radius_m=3.5)
+    r = SilhouetteRenderer(cams, scape.faces)
+    masks = r.render(scape.mesh(*space.split(x)))
+    r.release()
+    coarse, medium = (Likelihood(cams, masks, scape.lowres.faces, s, a=0.5) for s in (0.5, 1.0))
+    cost, check = (batch_cost(scape.lowres, lk, space, beta_map=lowres_beta_map(scape)) for lk in (coarse, medium))
+    c0 = float(cost(start[None])[0])
+    xs, cs, _, _ = arm_scan(cost, check, scape, space, start, c0, grids=(ARM_GRID, LEG_GRID))
+    assert cs < 0.5 * c0, (cs, c0)
+    jn = list(scape.joint_names)
+    ends = [jn.index(e) for e in ("l_wrist", "r_wrist", "l_ankle", "r_ankle")]
+    err = lambda st: np.linalg.norm(scape.joints(*space.split(st))[ends] - scape.joints(*space.split(x))[ends], axis=1)  # noqa: E731
+    assert np.all(err(xs) < 0.5 * err(start) + 0.05) and err(xs).max() < 0.15, (err(start), err(xs))
+    for lk in (coarse, medium):
         lk.release()
 
 
