@@ -36,7 +36,7 @@ from scapecap.fit.frame import FULL_FINISH_POLISH, FitConfig  # noqa: E402
                    f"{FitConfig.polish:g}, {FULL_FINISH_POLISH:g} with --full-finish).")
 @click.option("--full-finish", is_flag=True,
               help="The contour steps and the polish on the full-resolution mesh instead of the decimated one: "
-                   "1.6-2x the time, arm spans nearer the truth on average.")
+                   "about 1.3x the time, arm spans nearer the truth on average.")
 @click.option("--contour", type=click.IntRange(min=0), default=FitConfig.contour_iterations, show_default=True,
               help="Levenberg-Marquardt iterations on the silhouette contours after the rounds (0: off).")
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,

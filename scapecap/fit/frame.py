@@ -207,8 +207,8 @@ class FitConfig:
         longer or shorter upper arms and thighs, the hands and feet kept in place).
         ``scan_arms`` first tries each arm in the poses of a coarse grid over the shoulder and
         the elbow (:func:`arm_scan`), in the first round only and on top of the budget (60
-        evaluations an arm; 36 before the grid reached overhead): the move for a forearm the tracker left hidden in the torso's
-        silhouette while the observed one sticks out. On two synthesized takes where the tracker
+        evaluations an arm; 36 before the grid reached overhead): the move for a forearm the
+        tracker left hidden in the torso's silhouette while the observed one sticks out. On two synthesized takes where the tracker
         had a forearm wrong (a walk, the poses take; seed 0) the surface distance went from 14.1
         to 11.5 and from 13.5 to 12.2 mm, the joint error from 46 to 35 and from 50 to 37 mm; on
         two walks without it, 8.4 -> 8.4 and 7.1 -> 7.2 mm. Out of the next stage's budget, and in
@@ -313,12 +313,13 @@ class FitConfig:
         absolute 21 to 11 mm; signed mean +13 to -1 mm), the height errors stayed within 4 mm, and
         the mean surface distance went from 1.7-2.6 to 2.2-2.8 mm; each take took about 2x the time
         (wall 24-61 against 59-85 s, --jobs 2, runs not alternated; 1.58x in the fit bench, back to
-        back). With the polish of 0.8 at the full level the three walks measured -23, -1 and +8 mm
-        in 1.2x the time of 0.3; with the contour steps at the full level and no polish -7, +13 and
-        +25 mm. On 3 takes of distinct poses (seed 0) the surface distance went from 5.21 / 4.67 /
-        2.85 to 5.73 / 6.96 / 2.93 mm and the arm span error from +16 / +37 / -0 to +0 / -8 / -19
-        mm. Hence not the default: 1.6-2x the time for an arm span that is better on average, worse
-        on one walk and one pose take, and a surface a little farther off.
+        back; 1.26x there since ``lowres_jacobian``). With the polish of 0.8 at the full level
+        the three walks measured -23, -1 and +8 mm in 1.2x the time of 0.3; with the contour
+        steps at the full level and no polish -7, +13 and +25 mm. On 3 takes of distinct poses (seed 0) the surface distance went
+        from 5.21 / 4.67 / 2.85 to 5.73 / 6.96 / 2.93 mm and the arm span error from +16 / +37 / -0 to
+        +0 / -8 / -19 mm. Hence not the default: 1.3x the time (1.6-2x before ``lowres_jacobian``) for
+        an arm span that is better on average, worse on one walk and one pose take, and a surface a
+        little farther off.
     lowres_jacobian : at the full finish, the contour steps take their finite-difference Jacobian
         from the decimated model's meshes mapped onto the full vertices (``lowres.upsample``)
         instead of 60-70 full meshes an iteration; the rim, the residuals and the kept steps' costs
