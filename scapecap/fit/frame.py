@@ -205,24 +205,24 @@ class FitConfig:
         ``+- scan_width`` rad with the shoulder or hip following; their evaluations come out of
         that stage. ``scan_lengths`` adds the limb-length moves (:func:`length_candidates`:
         longer or shorter upper arms and thighs, the hands and feet kept in place).
-        ``scan_arms`` first tries each arm in the poses of a coarse grid over the shoulder and
-        the elbow (:func:`arm_scan`), in the first round only and on top of the budget (60
-        evaluations an arm; 36 before the grid reached overhead): the move for a forearm the
-        tracker left hidden in the torso's silhouette while the observed one sticks out. On two synthesized takes where the tracker
-        had a forearm wrong (a walk, the poses take; seed 0) the surface distance went from 14.1
-        to 11.5 and from 13.5 to 12.2 mm, the joint error from 46 to 35 and from 50 to 37 mm; on
-        two walks without it, 8.4 -> 8.4 and 7.1 -> 7.2 mm. Out of the next stage's budget, and in
-        every round, it cost those walks 7-12 % in final cost. ``scan_legs`` does the same for
-        each leg over :data:`LEG_GRID` (hip flexion and abduction, knee; 36 evaluations a leg): on
-        the poses take with a poor track (seed 0) it found a leg lifted and bent that the track
+        ``scan_arms`` first tries each arm in the poses of a coarse grid over the shoulder and the
+        elbow (:func:`arm_scan`), in the first round only and on top of the budget (60 evaluations
+        an arm; 36 before the grid reached overhead): the move for a forearm the tracker left hidden
+        in the torso's silhouette while the observed one sticks out. On two synthesized takes where
+        the tracker had a forearm wrong (a walk, the poses take; seed 0) the surface distance went
+        from 14.1 to 11.5 and from 13.5 to 12.2 mm, the joint error from 46 to 35 and from 50 to 37
+        mm; on two walks without it, 8.4 -> 8.4 and 7.1 -> 7.2 mm. Out of the next stage's budget,
+        and in every round, it cost those walks 7-12 % in final cost. ``scan_legs`` does the same
+        for each leg over :data:`LEG_GRID` (hip flexion and abduction, knee; 36 evaluations a leg):
+        on the poses take with a poor track (seed 0) it found a leg lifted and bent that the track
         had hanging, and the mean surface distance went from 17.9 to 14.3 mm, the joint error from
         100 to 71 mm, precision / recall from 89.2 / 90.9 to 92.6 / 94.4 %; on three walks it
-        changed nothing (no leg candidate won).
-        The grids reach a high kick (hip flexion 1.5 rad) and arms overhead (abduction 1.5 and 2.1
-        rad from the A-pose); when a limb moved, a second pass scans them all again (each also
-        back to its start). On a synthesized pose take (seed 33) the kick's frame went from 26.7
-        to 2.9 mm surface distance (joint error 197 to 8 mm); on a take of raised arms, the frame
-        with both arms overhead from 13.5 to 2.1 mm (64 to 7 mm), its other frames within 0.1 mm.
+        changed nothing (no leg candidate won). The grids reach a high kick (hip flexion 1.5 rad)
+        and arms overhead (abduction 1.5 and 2.1 rad from the A-pose); when a limb moved, a second
+        pass scans them all again (each also back to its start). On a synthesized pose take (seed
+        33) the kick's frame went from 26.7 to 2.9 mm surface distance (joint error 197 to 8 mm); on
+        a take of raised arms, the frame with both arms overhead from 13.5 to 2.1 mm (64 to 7 mm),
+        its other frames within 0.1 mm.
     rounds : searches per frame (:func:`fit_frame`), each from the best pose and translation so
         far with the shape afresh; ``evaluations`` is the budget of one round. On the 3
         takes x 2 seeds a second round of 1,500 lowered the cost in every frame (26 of 26) and
@@ -313,13 +313,13 @@ class FitConfig:
         absolute 21 to 11 mm; signed mean +13 to -1 mm), the height errors stayed within 4 mm, and
         the mean surface distance went from 1.7-2.6 to 2.2-2.8 mm; each take took about 2x the time
         (wall 24-61 against 59-85 s, --jobs 2, runs not alternated; 1.58x in the fit bench, back to
-        back; 1.26x there since ``lowres_jacobian``). With the polish of 0.8 at the full level
-        the three walks measured -23, -1 and +8 mm in 1.2x the time of 0.3; with the contour
-        steps at the full level and no polish -7, +13 and +25 mm. On 3 takes of distinct poses (seed 0) the surface distance went
-        from 5.21 / 4.67 / 2.85 to 5.73 / 6.96 / 2.93 mm and the arm span error from +16 / +37 / -0 to
-        +0 / -8 / -19 mm. Hence not the default: 1.3x the time (1.6-2x before ``lowres_jacobian``) for
-        an arm span that is better on average, worse on one walk and one pose take, and a surface a
-        little farther off.
+        back; 1.26x there since ``lowres_jacobian``). With the polish of 0.8 at the full level the
+        three walks measured -23, -1 and +8 mm in 1.2x the time of 0.3; with the contour steps at
+        the full level and no polish -7, +13 and +25 mm. On 3 takes of distinct poses (seed 0) the
+        surface distance went from 5.21 / 4.67 / 2.85 to 5.73 / 6.96 / 2.93 mm and the arm span
+        error from +16 / +37 / -0 to +0 / -8 / -19 mm. Hence not the default: 1.3x the time (1.6-2x
+        before ``lowres_jacobian``) for an arm span that is better on average, worse on one walk and
+        one pose take, and a surface a little farther off.
     lowres_jacobian : at the full finish, the contour steps take their finite-difference Jacobian
         from the decimated model's meshes mapped onto the full vertices (``lowres.upsample``)
         instead of 60-70 full meshes an iteration; the rim, the residuals and the kept steps' costs
