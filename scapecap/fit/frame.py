@@ -763,7 +763,8 @@ def chain_candidates(model, space: BodySpace, x: np.ndarray, width: float = 0.6,
 
 
 #: grid of :func:`arm_candidates`, radians (A-pose = 0: shoulder flex forward, abd sideways up)
-ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 0.8, 1.5, 2.1), "elbow_flex": (-0.2, 0.6, 1.4)}
+ARM_GRID = {"shoulder_flex": (-0.6, 0.0, 0.6, 1.2), "shoulder_abd": (-0.4, 0.2, 0.8, 1.5, 2.1),
+            "elbow_flex": (-0.2, 0.6, 1.4)}
 #: The same for each leg (``scan_legs``): a leg kicked or lifted that the tracker left hanging.
 LEG_GRID = {"hip_flex": (-0.3, 0.3, 0.9, 1.5), "hip_abd": (-0.1, 0.3, 0.7), "knee_flex": (0.0, 0.7, 1.4)}
 
@@ -1135,8 +1136,10 @@ def contour_refine_state(model, likelihood, fine_likelihood, space: BodySpace, c
     ``lowres_jacobian``: at the full level, take the finite-difference Jacobian from the
     low-resolution model's meshes mapped onto the full vertices (``model.lowres.upsample``)
     instead of full meshes (ignored when the level draws the low mesh or there is none).
-    None when the likelihood offers no observed silhouettes and renderer to work with
-    (``observed`` and ``render``, as :class:`scapecap.render.cost.Likelihood`).
+
+    Returns the :class:`scapecap.fit.contour.ContourResult`, or None when the likelihood offers no
+    observed silhouettes and renderer to work with (``observed`` and ``render``, as
+    :class:`scapecap.render.cost.Likelihood`).
     """
     from scapecap.fit.contour import contour_refine
 
