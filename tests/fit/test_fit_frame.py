@@ -380,7 +380,10 @@ def test_limb_grids_reach_a_high_kick_and_arms_overhead(scape, true, hanging):
     assert cs < 0.5 * c0, (cs, c0)
     jn = list(scape.joint_names)
     ends = [jn.index(e) for e in ("l_wrist", "r_wrist", "l_ankle", "r_ankle")]
-    err = lambda st: np.linalg.norm(scape.joints(*space.split(st))[ends] - scape.joints(*space.split(x))[ends], axis=1)  # noqa: E731
+
+    def err(state):  # (4,) m, the hands' and feet's distances from the truth's
+        return np.linalg.norm(scape.joints(*space.split(state))[ends] - scape.joints(*space.split(x))[ends], axis=1)
+
     assert np.all(err(xs) < 0.5 * err(start) + 0.05) and err(xs).max() < 0.15, (err(start), err(xs))
     for lk in (coarse, medium):
         lk.release()
