@@ -81,6 +81,15 @@ def scape_truth(scape):
         lk.release()
 
 
+def _mean_shape_start(space, x):
+    """The contour tests' start: the mean shape at ``x``'s pose and T plus 0.03 noise (seed 0),
+    and the coordinate units (the refinement's steps, shape x 3): ((D,), (D,))."""
+    start = x.copy()
+    start[:space.n_betas] = 0.0
+    start[space.n_betas:] += np.random.default_rng(0).normal(0, 0.03, space.dim - space.n_betas)
+    return start, refine_steps(space) * np.where(space.mask("shape"), 3.0, 1.0)
+
+
 def test_contour_refinement_finds_the_shape_and_pose_together(scape, scape_truth):
     """From the mean shape at a slightly wrong pose, the contour steps lower the silhouette cost to
     a fifth and move the shape towards the truth: its rest mesh over twice as near the true one as
@@ -90,11 +99,8 @@ def test_contour_refinement_finds_the_shape_and_pose_together(scape, scape_truth
     room for that.)"""
     space, x, liks = scape_truth
     fns, _ = level_costs(scape, liks, space)
-    start = x.copy()
-    start[:space.n_betas] = 0.0
-    start[space.n_betas:] += np.random.default_rng(0).normal(0, 0.03, space.dim - space.n_betas)
+    start, scale = _mean_shape_start(space, x)
     c0 = float(fns[1](start[None])[0])
-    scale = refine_steps(space) * np.where(space.mask("shape"), 3.0, 1.0)
     act = space.free(False)
     res = contour_refine_state(scape, liks[1], liks[2], space, fns[1], start, c0, scale, act, 15)
     # the kept cost is the state's cost as one of a batch of 3: a mesh drawn in another slot of the
@@ -119,11 +125,8 @@ def test_contour_steps_on_the_full_mesh_with_the_low_resolution_jacobian(scape, 
     iteration, and the steps still lower the cost and move the shape towards the truth."""
     space, x, liks = scape_truth
     fns, _ = level_costs(scape, liks, space)
-    start = x.copy()
-    start[:space.n_betas] = 0.0
-    start[space.n_betas:] += np.random.default_rng(0).normal(0, 0.03, space.dim - space.n_betas)
+    start, scale = _mean_shape_start(space, x)
     c0 = float(fns[2](start[None])[0])
-    scale = refine_steps(space) * np.where(space.mask("shape"), 3.0, 1.0)
     full_batches, low_batches = [], []
     full_meshes, low_meshes = type(scape).meshes, type(scape.lowres).meshes
 
