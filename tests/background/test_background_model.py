@@ -161,6 +161,30 @@ def test_local_cd_catches_dark_part_of_nearly_the_same_hue():
     assert fg_on[:, 3:27].mean() < 0.03 and sh_on[:, 3:27].mean() > 0.95
 
 
+@pytest.mark.parametrize("exposure", [0.8, 1.0, 1.25])
+def test_a_dark_part_of_nearly_the_same_hue_stays_foreground_at_another_exposure(exposure):
+    """The frame darker or brighter than the plate (exposure or lighting drift): the colour
+    offsets scale with it, so the classifier compares them at the plate's exposure; the dark
+    object stays foreground and the shadow a shadow."""
+    rng = np.random.default_rng(6)
+    h, w = 60, 80
+    E = np.array([100.0, 120.0, 140.0])
+    plate = np.clip(np.round(E + rng.normal(0, 2.0, (h, w, 3))), 0, 255).astype(np.uint8)
+    model = fit_background_model([plate], sigma=2.0)
+    frame = np.broadcast_to(E, (h, w, 3)).copy()
+    frame[:, :20] *= 0.6  # a shadow (with the object, under half of the image: the exposure is their median)
+    frame[20:40, 45:70] = E * 0.6 + np.array([5.0, -5.0, 0.5])  # about 2.5 noise spreads off the hue
+    frame = np.clip(np.round(frame * exposure + rng.normal(0, 2.0, frame.shape)), 0, 255).astype(np.uint8)
+    fg, sh, _ = classify(model, frame, Thresholds(cd_local=2.0))
+    # measured (object found / background taken for foreground) at 0.8, 1.0, 1.25: 0.86 / 1.1 %,
+    # 0.95 / 0.9 %, 0.97 / 0.7 %; with alpha alone divided by the exposure 0.07 / 0.0 %,
+    # 0.95 / 0.9 %, 0.92 / 3.6 % (the sensor noise here stays the same, so at 0.8 the object
+    # is truly fainter)
+    assert fg[22:38, 47:68].mean() > 0.8, fg[22:38, 47:68].mean()
+    assert fg[:, 3:17].mean() < 0.03 and sh[:, 3:17].mean() > 0.95
+    assert fg[:, 25:40].mean() < 0.03
+
+
 def test_region_of_interest_changes_no_silhouette(tmp_path):
     """Classifying only around the blocks that differ from the plate gives the same cleaned masks
     as classifying every pixel (also with JPEG-like settings: halo ring, several plates), nothing
