@@ -50,11 +50,19 @@ def _check_names(path, cameras):
 
 
 # ---------------------------------------------------------------------------- scapecap yaml
-def read_calibration_yaml(path) -> tuple[list[Camera], dict]:
+def _size(path, where, entry, key, name, size_lookup):
+    """``entry[key]``, or when it is missing ``size_lookup(name)`` (the frames' size), if given."""
+    if isinstance(entry, dict) and key not in entry and size_lookup is not None:
+        return size_lookup(name)
+    return _field(path, where, entry, key)
+
+
+def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
     """Read a scapecap ``calibration.yaml``. Returns (cameras, metadata).
 
     Beside the format's 3x3 ``K`` and ``R``, a flat list of 9 numbers (row by row) is read as K and
-    3 numbers as R's Rodrigues vector; ``t`` may be a column; ``dist`` may be missing (none).
+    3 numbers as R's Rodrigues vector; ``t`` may be a column; ``dist`` may be missing (none); and
+    ``image_size`` may be missing when ``size_lookup(name) -> (w, h)`` gives it (the take's frames).
     """
     path = Path(path)
     doc = read_yaml(path)
@@ -75,7 +83,8 @@ def read_calibration_yaml(path) -> tuple[list[Camera], dict]:
         where = f"cameras[{i}]"
         name = _field(path, where, e, "name")
         where = f"camera '{name}'"
-        fields = {k: _field(path, where, e, k) for k in ("image_size", "K", "R", "t")}
+        fields = {k: _field(path, where, e, k) for k in ("K", "R", "t")}
+        fields["image_size"] = _size(path, where, e, "image_size", str(name), size_lookup)
         try:
             t = np.asarray(fields["t"], dtype=np.float64) * scale
         except (TypeError, ValueError):
@@ -129,10 +138,11 @@ def write_calibration_yaml(path, cameras, metadata=None) -> Path:
 
 
 # ---------------------------------------------------------------------------- anipose toml
-def read_calibration_toml(path, units: str | None = None) -> tuple[list[Camera], dict]:
+def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> tuple[list[Camera], dict]:
     """Read an Anipose/FreeMoCap/Pose2Sim ``calibration.toml`` (``[cam_N]`` sections).
 
-    ``units``: 'm' or 'mm'; None detects millimetres from the camera centres.
+    ``units``: 'm' or 'mm'; None detects millimetres from the camera centres. A section without
+    ``size`` takes it from ``size_lookup(name) -> (w, h)`` when given.
     """
     path = Path(path)
     try:
@@ -144,7 +154,7 @@ def read_calibration_toml(path, units: str | None = None) -> tuple[list[Camera],
     for key, e in sections:
         name = str(e.get("name", key))
         where = f"[{key}]"
-        size = _field(path, where, e, "size")
+        size = _size(path, where, e, "size", name, size_lookup)
         K = _num(path, where, "matrix", _field(path, where, e, "matrix"))
         dist = _num(path, where, "distortions", e.get("distortions", [0, 0, 0, 0, 0]))
         rvec = _num(path, where, "rotation", _field(path, where, e, "rotation")).ravel()
@@ -322,11 +332,11 @@ def read_calibration_with_metadata(path, size_lookup=None, units: str | None = N
         raise InputError(f"{path}: calibration file not found")
     suffix = path.suffix.lower()
     if suffix == ".toml":
-        return read_calibration_toml(path, units)
+        return read_calibration_toml(path, units, size_lookup)
     if path.name in ("intri.yml", "extri.yml"):
         return read_calibration_easymocap(path.with_name("intri.yml"), path.with_name("extri.yml"), size_lookup)
     if suffix in (".yaml", ".yml"):
-        return read_calibration_yaml(path)
+        return read_calibration_yaml(path, size_lookup)
     raise InputError(f"{path}: unknown calibration format (expected .yaml, .toml or EasyMocap intri.yml)")
 
 

@@ -82,6 +82,26 @@ def test_easymocap_without_sizes_uses_lookup(tmp_path):
     assert_same(cams, back)
 
 
+@pytest.mark.parametrize("name, key", [("calibration.yaml", "image_size"), ("calibration.toml", "size")])
+def test_yaml_and_toml_without_image_sizes_take_them_from_the_frames(tmp_path, name, key):
+    cams = rig()
+    p = write_calibration(tmp_path / name, cams)
+    text = p.read_text()
+    if name.endswith(".yaml"):
+        doc = yaml.safe_load(text)
+        for c in doc["cameras"]:
+            del c["image_size"]
+        p.write_text(yaml.safe_dump(doc))
+    else:
+        p.write_text("\n".join(line for line in text.splitlines() if not line.startswith("size ")))
+    with pytest.raises(InputError, match=f"missing key '{key}'"):
+        read_calibration(p)
+    asked = []
+    back = read_calibration(p, size_lookup=lambda n: asked.append(n) or (640, 480))
+    assert_same(cams, back)
+    assert asked == [c.name for c in cams]
+
+
 def test_toml_in_millimetres_detected(tmp_path):
     cams = rig()
     text = toml_text([c.replace(t=c.t * 1000) for c in cams])
