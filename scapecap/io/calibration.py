@@ -142,7 +142,8 @@ def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> t
     """Read an Anipose/FreeMoCap/Pose2Sim ``calibration.toml`` (``[cam_N]`` sections).
 
     ``units``: 'm' or 'mm'; None detects millimetres from the camera centres. A section without
-    ``size`` takes it from ``size_lookup(name) -> (w, h)`` when given.
+    ``size`` takes it from ``size_lookup(name) -> (w, h)`` when given; ``rotation`` is a Rodrigues
+    vector (Anipose) or a 3x3 matrix.
     """
     path = Path(path)
     try:
@@ -159,9 +160,13 @@ def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> t
         dist = _num(path, where, "distortions", e.get("distortions", [0, 0, 0, 0, 0]))
         rvec = _num(path, where, "rotation", _field(path, where, e, "rotation")).ravel()
         tvec = _num(path, where, "translation", _field(path, where, e, "translation")).ravel()
-        if rvec.shape != (3,) or not np.all(np.isfinite(rvec)):
-            raise InputError(f"{path}: {where}: rotation must be 3 finite numbers (Rodrigues); got shape {rvec.shape}")
-        R = cv2.Rodrigues(rvec)[0]
+        if rvec.shape == (9,):  # a 3x3 matrix, as some tools write it
+            R = rvec.reshape(3, 3)
+        elif rvec.shape != (3,) or not np.all(np.isfinite(rvec)):
+            raise InputError(f"{path}: {where}: rotation must be 3 finite numbers (Rodrigues) or a 3x3 matrix; "
+                             f"got shape {rvec.shape}")
+        else:
+            R = cv2.Rodrigues(rvec)[0]
         raw.append((where, name, size, K, dist, R, tvec))
     if units is None:
         centres = [np.linalg.norm(-R.T @ t) for (_, _, _, _, _, R, t) in raw if t.shape == (3,)]

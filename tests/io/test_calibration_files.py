@@ -102,6 +102,24 @@ def test_yaml_and_toml_without_image_sizes_take_them_from_the_frames(tmp_path, n
     assert asked == [c.name for c in cams]
 
 
+def test_toml_with_rotation_matrices(tmp_path):
+    cams = rig()
+    p = write_calibration(tmp_path / "calibration.toml", cams)
+    lines = []
+    for line in p.read_text().splitlines():
+        if line.startswith("rotation = "):
+            rvec = np.array(eval(line.split("=", 1)[1]))  # noqa: S307 - our own file
+            line = "rotation = " + str(cv2.Rodrigues(rvec)[0].tolist())
+        lines.append(line)
+    p.write_text("\n".join(lines))
+    back = read_calibration(p)
+    for a, b in zip(cams, back):
+        np.testing.assert_allclose(a.R, b.R, atol=1e-12)
+    p.write_text(p.read_text().replace("rotation = [[", "rotation = [[2.0, 0.0, 0.0], [", 1))
+    with pytest.raises(InputError, match="rotation"):
+        read_calibration(p)
+
+
 def test_toml_in_millimetres_detected(tmp_path):
     cams = rig()
     text = toml_text([c.replace(t=c.t * 1000) for c in cams])
