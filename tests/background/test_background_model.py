@@ -143,13 +143,17 @@ def test_clean_mask_removes_specks_keeps_largest_fills_small_holes():
     assert keep_largest(np.zeros((5, 5), np.uint8), 0.1, 1).sum() == 0
 
 
-def test_local_cd_catches_dark_part_of_nearly_the_same_hue():
+def _flat_scene(h=60, w=80):
+    """A flat plate of colour E with noise 2.0 (seed 6), its model, the noiseless frame of it and
+    the rng to go on with: (E (3,), model, frame (h, w, 3) float, rng)."""
     rng = np.random.default_rng(6)
-    h, w = 60, 80
     E = np.array([100.0, 120.0, 140.0])
     plate = np.clip(np.round(E + rng.normal(0, 2.0, (h, w, 3))), 0, 255).astype(np.uint8)
-    model = fit_background_model([plate], sigma=2.0)
-    frame = np.broadcast_to(E, (h, w, 3)).copy()
+    return E, fit_background_model([plate], sigma=2.0), np.broadcast_to(E, (h, w, 3)).copy(), rng
+
+
+def test_local_cd_catches_dark_part_of_nearly_the_same_hue():
+    E, model, frame, rng = _flat_scene()
     frame[:, :30] *= 0.6  # a shadow
     # a dark object whose colour is off the background's hue by about 2 noise spreads (2.8 levels)
     frame[20:40, 45:70] = E * 0.6 + np.array([4.5, -4.5, 0.5])
@@ -166,12 +170,7 @@ def test_a_dark_part_of_nearly_the_same_hue_stays_foreground_at_another_exposure
     """The frame darker or brighter than the plate (exposure or lighting drift): the colour
     offsets scale with it, so the classifier compares them at the plate's exposure; the dark
     object stays foreground and the shadow a shadow."""
-    rng = np.random.default_rng(6)
-    h, w = 60, 80
-    E = np.array([100.0, 120.0, 140.0])
-    plate = np.clip(np.round(E + rng.normal(0, 2.0, (h, w, 3))), 0, 255).astype(np.uint8)
-    model = fit_background_model([plate], sigma=2.0)
-    frame = np.broadcast_to(E, (h, w, 3)).copy()
+    E, model, frame, rng = _flat_scene()
     frame[:, :20] *= 0.6  # a shadow (with the object, under half of the image: the exposure is their median)
     frame[20:40, 45:70] = E * 0.6 + np.array([5.0, -5.0, 0.5])  # about 2.5 noise spreads off the hue
     frame = np.clip(np.round(frame * exposure + rng.normal(0, 2.0, frame.shape)), 0, 255).astype(np.uint8)
