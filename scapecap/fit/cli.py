@@ -71,6 +71,10 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
         bar.update(1)
         if err is not None:
             tqdm.write(f"frame {frame}: failed: {err}")
+        elif rec is not None and rec.get("missing_masks"):
+            n = len(rec.get("cameras", []))
+            miss = rec["missing_masks"]
+            tqdm.write(f"frame {frame}: warning: no mask for {', '.join(miss)}; fitted on {n - len(miss)} of {n} views")
 
     try:
         res = fit_take(take, out_dir, frames=frames, views=views, cameras=cameras, config=config, seed=seed, jobs=jobs,

@@ -113,6 +113,9 @@ class FrameFitter:
         rec = res.record
         rec["seed"] = int(seed)
         rec["cameras"] = self.take.camera_names
+        missing = [n for n, m in zip(self.take.camera_names, masks) if m is None]
+        if missing:  # fitted on the other views; said in the record and by the CLI
+            rec["missing_masks"] = missing
         if write:
             self.write(frame, rec, res.vertices, out_dir)
         return rec

@@ -50,6 +50,25 @@ def test_failed_frame_reported_others_go_on(tmp_path):
     assert "000001" in summ["failed"]
 
 
+def test_a_frame_missing_one_mask_is_fitted_on_the_other_views_and_says_so(tmp_path):
+    from scapecap.io.calibration import read_calibration
+    from scapecap.io.files import write_image
+
+    take = make_toy_take(tmp_path / "t", n_frames=2)
+    cams = read_calibration(take / "calibration.yaml")
+    for c in cams:  # the frames name the take's frames (a take of masks alone needs them all)
+        for f in ("000000", "000001"):
+            write_image(take / "frames" / c.name / f"{f}.png", np.zeros((c.height, c.width, 3), np.uint8))
+    cam = cams[1].name
+    (take / "masks" / cam / "000001.png").unlink()
+    r = invoke(take)
+    assert r.exit_code == 0, r.output
+    assert f"frame 000001: warning: no mask for {cam}; fitted on 2 of 3 views" in r.output
+    assert "000000: warning" not in r.output
+    recs = [json.loads((take / "out" / "fit" / f"{f}.json").read_text()) for f in ("000000", "000001")]
+    assert "missing_masks" not in recs[0] and recs[1]["missing_masks"] == [cam]
+
+
 def test_missing_track_is_an_input_error(tmp_path):
     take = make_toy_take(tmp_path / "t", n_frames=1)
     (take / "track" / "cylinders.json").unlink()
