@@ -774,21 +774,27 @@ def limb_grids(config: FitConfig) -> tuple:
     return (ARM_GRID, LEG_GRID) if config.scan_legs else (ARM_GRID,)
 
 
-def arm_candidates(model, space: BodySpace, x: np.ndarray, grid=None) -> list:
+def limb_grid_index(space: BodySpace, grid, side: str) -> list | None:
+    """State indices of ``grid``'s angles (e.g. ``ARM_GRID``) on ``side`` ('l' or 'r'), in the
+    grid's order, or None when the model lacks one of them."""
+    names = list(space.names)
+    keys = [f"{side}_{k}" for k in grid]
+    return [names.index(k) for k in keys] if all(k in names for k in keys) else None
+
+
+def arm_candidates(model, space: BodySpace, x: np.ndarray, grid=None, sides=("l", "r")) -> list:
     """For each arm, states with its shoulder flexion and abduction and its elbow flexion set to
     every point of a coarse grid (``ARM_GRID``, clipped to the joint limits), the other angles
     as in x: a global move of the whole arm, for a limb the local search cannot bring back.
 
-    Returns a list of (K, D) arrays, one per arm found in the model's DOF names.
+    Returns a list of (K, D) arrays, one per side of ``sides`` found in the model's DOF names.
     """
     grid = ARM_GRID if grid is None else grid
-    names = list(space.names)
     out = []
-    for side in ("l", "r"):
-        keys = [f"{side}_{k}" for k in grid]
-        if not all(k in names for k in keys):
+    for side in sides:
+        idx = limb_grid_index(space, grid, side)
+        if idx is None:
             continue
-        idx = [names.index(k) for k in keys]
         mesh = np.meshgrid(*[np.asarray(v, dtype=np.float64) for v in grid.values()], indexing="ij")
         vals = np.stack([m.ravel() for m in mesh], axis=1)  # (K, 3)
         xs = np.repeat(np.asarray(x, dtype=np.float64)[None], len(vals), axis=0)
@@ -915,18 +921,18 @@ def arm_scan(cost_fn, check_fn, model, space: BodySpace, x: np.ndarray, cost: fl
     best cost)], one entry per limb and pass).
     """
     x, cost = np.array(x, dtype=np.float64), float(cost)
-    x0, names = x.copy(), list(space.names)
+    x0 = x.copy()
     evals, hist = 0, []
-    limbs = [(g, side) for g in (grids if grids is not None else (ARM_GRID,)) for side in (0, 1)]
+    limbs = [(g, side) for g in (grids if grids is not None else (ARM_GRID,)) for side in ("l", "r")]
     for k in range(max(1, int(passes))):
         moved = False
         for grid, side in limbs:
-            found = arm_candidates(model, space, x, grid)
-            if side >= len(found):
+            found = arm_candidates(model, space, x, grid, sides=(side,))
+            if not found:
                 continue
-            cand = found[side]
+            cand = found[0]
             if k > 0:  # a later pass may also put the limb back where it started
-                idx = [names.index(f"{'lr'[side]}_{g}") for g in grid]
+                idx = limb_grid_index(space, grid, side)
                 back = x.copy()
                 back[idx] = x0[idx]
                 if np.any(back != x):
