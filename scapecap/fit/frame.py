@@ -163,8 +163,8 @@ class FitConfig:
     fine_fraction : share of the budget for the full-resolution stochastic stage.
     coarse_scale : image scale of the coarse level relative to the medium one (the
         low-resolution mesh is used there too).
-    max_width : widest image of the search levels (coarse and medium), pixels: wider cameras are
-        scaled down to it (:func:`search_scale`); the fine level, which scores each round's
+    max_width : widest image of the search levels (coarse and medium), pixels: each wider camera
+        is scaled down to it (:func:`search_scale`); the fine level, which scores each round's
         result, stays at full resolution. 640x480 and 800x600 takes are searched at full
         resolution. On a synthesized 4-view 1280x720 take (3 frames, --jobs 2) the fit took 47 s
         at 800 px against 74 s at full resolution, with about the same surface distance (16.9
@@ -377,11 +377,13 @@ class FitConfig:
     lowres_jacobian: bool = True
 
 
-def search_scale(cameras, max_width: int) -> float:
-    """Image scale of the medium search level: 1, or less so that the widest camera is at most
-    ``max_width`` pixels wide (``max_width`` <= 0: 1)."""
-    widest = max(int(c.width) for c in cameras)
-    return 1.0 if max_width <= 0 or widest <= max_width else float(max_width) / widest
+def search_scale(cameras, max_width: int) -> tuple:
+    """Per-camera image scales of the medium search level: 1 for a camera at most ``max_width``
+    pixels wide, else ``max_width / width`` (``max_width`` <= 0: all 1). Each camera is scaled on
+    its own, so a rig that mixes 640- and 1280-pixel cameras searches the small ones at full
+    resolution."""
+    return tuple(1.0 if max_width <= 0 or int(c.width) <= max_width else float(max_width) / int(c.width)
+                 for c in cameras)
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -1205,7 +1207,7 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     ----------
     model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
     likelihoods : (coarse, medium, fine) likelihood objects: medium on the low-res faces at
-        :func:`search_scale`, coarse at ``config.coarse_scale`` times that, fine on the full faces
+        :func:`search_scale`'s per-camera scales, coarse at ``config.coarse_scale`` times those, fine on the full faces
         at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
         serves all levels (and the full model is used everywhere).
     init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.

@@ -81,11 +81,11 @@ class FrameFitter:
         if self._liks is None:
             low = self.model.lowres
             kw = {} if config.a is None else {"a": config.a}
-            s = search_scale(cams, config.max_width)
-            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces, config.coarse_scale * s,
-                                **kw)
+            s = search_scale(cams, config.max_width)  # per camera
+            coarse = Likelihood(cams, masks, (low if low is not None else self.model).faces,
+                                [config.coarse_scale * v for v in s], **kw)
             fine = Likelihood(cams, masks, self.model.faces, 1.0, **kw)
-            if low is not None or s < 1.0:
+            if low is not None or min(s) < 1.0:
                 medium = Likelihood(cams, masks, (low if low is not None else self.model).faces, s, **kw)
                 self._liks = (coarse, medium, fine)
             else:

@@ -291,3 +291,19 @@ def look_at(name: str, size_wh, K, eye, target, up=(0.0, 0.0, 1.0), dist=None) -
 def intrinsics(fx: float, fy: float, cx: float, cy: float, skew: float = 0.0) -> np.ndarray:
     """(3, 3) float64 K from focal lengths and principal point, pixels."""
     return np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def camera_scales(scale, n: int) -> tuple:
+    """Per-camera image scales: ``scale`` (one float for all ``n`` cameras, or ``n`` floats),
+    as a tuple of ``n`` positive floats."""
+    arr = np.atleast_1d(np.asarray(scale, dtype=np.float64))
+    if arr.ndim != 1 or arr.size not in (1, n):
+        raise ValueError(f"scale must be one number or one per camera ({n}); got {scale!r}")
+    if not np.all(arr > 0) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"scale must be > 0; got {scale!r}")
+    return tuple(float(v) for v in np.broadcast_to(arr, (n,)))
+
+
+def scaled_cameras(cameras, scales) -> list:
+    """``camera.scaled(s)`` for each camera and its scale (the camera itself at 1)."""
+    return [c.scaled(s) if s != 1.0 else c for c, s in zip(cameras, scales)]

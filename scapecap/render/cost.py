@@ -34,6 +34,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from scapecap.geometry.camera import camera_scales, scaled_cameras
+
 #: Default weight of the F^H C^I term (model outside the observed silhouette).
 DEFAULT_A = 0.75
 #: Distance transform of the hypothesis silhouettes (C^H): OpenCV's 3x3 chamfer mask
@@ -199,7 +201,7 @@ class ObservedSilhouettes:
         *distorted*). None marks a missing view (skipped by the cost).
     cameras : sequence of Camera
         Full-resolution cameras.
-    scale : float
+    scale : float or sequence of float (one per camera)
         Work at ``camera.scaled(scale)`` resolution (coarse-to-fine): masks are undistorted at
         full resolution, then area-downscaled.
     undistort : bool
@@ -211,7 +213,7 @@ class ObservedSilhouettes:
 
     Attributes
     ----------
-    cameras : list of Camera, scaled.
+    cameras : list of Camera, scaled. scales : tuple of the per-camera scales.
     views : list of int, indices of the cameras with a mask.
     masks, distance, boxes, counts : per *camera* lists (None for missing views): the ideal
         (undistorted, scaled) masks (H, W) bool, C^I / diagonal (H, W) float32, bounding boxes,
@@ -226,8 +228,8 @@ class ObservedSilhouettes:
         masks = list(masks)
         if len(masks) != len(cams):
             raise ValueError(f"need one mask (or None) per camera: {len(cams)} cameras, {len(masks)} masks")
-        self.scale = float(scale)
-        self.cameras = [c.scaled(scale) if scale != 1.0 else c for c in cams]
+        self.scales = camera_scales(scale, len(cams))
+        self.cameras = scaled_cameras(cams, self.scales)
         self.views = []
         self.masks, self.distance, self.boxes, self.counts = [], [], [], []
         self.diagonals = [float(np.hypot(c.width, c.height)) for c in self.cameras]
@@ -289,7 +291,7 @@ class Likelihood:
     cameras : sequence of Camera, full resolution.
     masks : sequence of (H, W) bool or None, observed (distorted) masks, None = missing view.
     faces : (F, 3) int, the mesh topology.
-    scale : float, image scale (coarse-to-fine), e.g. 0.5.
+    scale : float, image scale (coarse-to-fine), e.g. 0.5; or one per camera.
     a : float in [0, 1], weight of the F^H C^I term.
     backend : 'auto' | 'gl' | 'cpu', see :class:`SilhouetteRenderer`.
     renderer : SilhouetteRenderer, optional, reuse one (same cameras, faces and scale).
@@ -315,8 +317,8 @@ class Likelihood:
             renderer = SilhouetteRenderer(self._cameras, faces, scale=scale, backend=backend, winding=winding,
                                           vertex_index=vertex_index)
         self.renderer = renderer
-        if abs(self.renderer.scale - self.observed.scale) > 1e-12:
-            raise ValueError(f"renderer scale {self.renderer.scale} != likelihood scale {scale}")
+        if np.abs(np.subtract(self.renderer.scales, self.observed.scales)).max() > 1e-12:
+            raise ValueError(f"renderer scales {self.renderer.scales} != likelihood scales {self.observed.scales}")
         self.evaluations = 0
 
     @property
@@ -326,7 +328,7 @@ class Likelihood:
 
     def set_masks(self, masks) -> None:
         """Replace the observed silhouettes (next frame), keeping cameras, scale and renderer."""
-        self.observed = ObservedSilhouettes(masks, self._cameras, self.observed.scale, self.undistort)
+        self.observed = ObservedSilhouettes(masks, self._cameras, self.observed.scales, self.undistort)
 
     def render(self, vertices):
         """Model silhouettes (ideal images at this scale) of the active views, in ``views`` order."""

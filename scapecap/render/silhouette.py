@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from scapecap.render import context as _context
+from scapecap.geometry.camera import camera_scales, scaled_cameras
 from scapecap.render.raster import render_silhouette_cpu
 
 #: Near and far clipping planes (meters) for the GL projection; depth itself is not used.
@@ -72,9 +73,10 @@ class SilhouetteRenderer:
         The calibrated views (distortion ignored: ideal pinhole image, see module docstring).
     faces : (F, 3) int
         Triangles (vertex indices), the same for every call.
-    scale : float
+    scale : float or sequence of float (one per camera)
         Image scale for coarse-to-fine: the cameras are replaced by ``camera.scaled(scale)``
-        (e.g. 0.5 gives 320x240 silhouettes of 640x480 cameras). ``self.cameras`` are the scaled ones.
+        (e.g. 0.5 gives 320x240 silhouettes of 640x480 cameras). ``self.cameras`` are the scaled
+        ones; ``self.scales`` the per-camera factors.
     backend : {'auto', 'gl', 'cpu'}
         'auto' uses EGL and falls back (one warning) to the CPU rasterizer; 'gl' raises if EGL
         fails; 'cpu' always uses the reference rasterizer.
@@ -99,10 +101,8 @@ class SilhouetteRenderer:
         cams = list(cameras)
         if not cams:
             raise ValueError("need at least one camera")
-        if not scale > 0:
-            raise ValueError(f"scale must be > 0; got {scale!r}")
-        self.scale = float(scale)
-        self.cameras = [c.scaled(scale) if scale != 1.0 else c for c in cams]
+        self.scales = camera_scales(scale, len(cams))
+        self.cameras = scaled_cameras(cams, self.scales)
         f = np.asarray(faces)
         if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
             raise ValueError(f"faces must be (F, 3) integers; got {f.shape} {f.dtype}")

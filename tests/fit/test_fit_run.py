@@ -151,16 +151,16 @@ def test_search_scale_caps_the_search_width(tmp_path):
     def cam(w, h):
         return Camera(name="c", size_wh=(w, h), K=np.array([[w, 0, w / 2], [0, w, h / 2], [0, 0, 1.0]]))
 
-    assert search_scale([cam(640, 480), cam(800, 600)], 800) == 1.0
-    assert search_scale([cam(1280, 720), cam(640, 480)], 800) == pytest.approx(0.625)
-    assert search_scale([cam(1920, 1080)], 0) == 1.0
+    assert search_scale([cam(640, 480), cam(800, 600)], 800) == (1.0, 1.0)
+    assert search_scale([cam(1280, 720), cam(640, 480)], 800) == pytest.approx((0.625, 1.0))  # each on its own
+    assert search_scale([cam(1920, 1080)], 0) == (1.0,)
     # a fitter on cameras wider than max_width searches scaled down and scores at full resolution
     take = make_toy_take(tmp_path / "t")
     fitter = fit_run.FrameFitter(take, None, None, "toy")
     masks = fitter.take.read_masks("000000", None)
     width = max(c.width for c in fitter.take.cameras)
     liks = fitter.likelihoods(masks, FitConfig(max_width=width // 2, coarse_scale=0.5))
-    assert [lk.renderer.scale for lk in liks] == pytest.approx([0.25, 0.5, 1.0])
+    assert [lk.renderer.scales for lk in liks] == [(0.25,) * 3, (0.5,) * 3, (1.0,) * 3]
 
 
 def test_full_finish_polishes_on_the_full_mesh_at_its_own_budget(tmp_path):

@@ -242,3 +242,26 @@ def test_likelihood_with_cameras_of_different_sizes():
     assert cs[0] == 0.0 and cs[1] > 0 and cs[1] == L.cost(batch[1])
     assert L.overlap_picture(batch[1]).shape[0] >= 240
     L.release()
+
+
+@gl
+def test_likelihood_with_a_scale_per_camera():
+    """One camera searched at half size, the other at full size: each view's masks and renders
+    take its own scale, and the cost of each view is its own scale's."""
+    v, f = standin_body("low")
+    cams = ring_cameras(2, (320, 240))
+    truth = SilhouetteRenderer(cams, f).render(v)
+    L = Likelihood(cams, list(truth), f, scale=(0.5, 1.0), undistort=False)
+    assert L.renderer.scales == L.observed.scales == (0.5, 1.0)
+    assert [m.shape for m in L.observed.masks] == [(120, 160), (240, 320)]
+    moved = v + [0.03, 0, 0]
+    both = L.costs(np.stack([v, moved]))
+    assert both[0] < both[1] / 4  # the true mesh (downscaled masks: not exactly 0) against a 3 cm shift
+    # the same costs as the views' own single-scale likelihoods, averaged over the views
+    singles = [Likelihood([c], [t], f, scale=s, undistort=False).cost(moved) for c, t, s in zip(cams, truth, (0.5, 1.0))]
+    assert both[1] == pytest.approx(np.mean(singles), rel=1e-9)
+    with pytest.raises(ValueError, match="one per camera"):
+        Likelihood(cams, list(truth), f, scale=(0.5, 1.0, 1.0), undistort=False)
+    with pytest.raises(ValueError, match="> 0"):
+        Likelihood(cams, list(truth), f, scale=(0.5, 0.0), undistort=False)
+    L.release()
