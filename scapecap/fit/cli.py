@@ -76,9 +76,13 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
             miss = rec["missing_masks"]
             tqdm.write(f"frame {frame}: warning: no mask for {', '.join(miss)}; fitted on {n - len(miss)} of {n} views")
 
+    def on_todo(n):
+        bar.total = n  # shown from the first frame on (the bar's delay)
+
     try:
         res = fit_take(take, out_dir, frames=frames, views=views, cameras=cameras, config=config, seed=seed, jobs=jobs,
-                       shared=shared_shape, force=force, model_path=model_path, track_path=track_path, on_frame=on_frame)
+                       shared=shared_shape, force=force, model_path=model_path, track_path=track_path, on_frame=on_frame,
+                       on_todo=on_todo)
     finally:
         bar.close()
     if res.skipped:

@@ -252,7 +252,8 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
              config: FitConfig = FitConfig(), seed: int = 0, jobs: int = 1, shared: bool = False, force: bool = False,
              model_path=None, track_path=None, masks_dir=None,
              on_frame: Callable[[str, dict | None, str | None], None] | None = None,
-             progress: Callable[[int], None] | None = None) -> TakeFit:
+             progress: Callable[[int], None] | None = None,
+             on_todo: Callable[[int], None] | None = None) -> TakeFit:
     """Fit the selected frames of a take (see the module docstring).
 
     Parameters
@@ -264,6 +265,8 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
     force : refit frames whose JSON exists.
     on_frame : callable(frame, record or None, error or None) after each frame.
     progress : callable(evaluations) inside frames (only with jobs == 1).
+    on_todo : callable(n) once, before any fitting: the number of frames to fit (those not skipped
+        or failed for want of a track), e.g. a progress bar's total.
     """
     from scapecap.io.take import Take
 
@@ -294,6 +297,8 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
             result.failed[f] = f"frame {f}: not in {track_path}"
             continue
         todo.append(f)
+    if on_todo is not None:
+        on_todo(len(todo))
 
     def done_cb(frame, rec, err):
         if err is None:

@@ -39,6 +39,19 @@ def test_fit_outputs_skip_force(toy_take):
     assert (out / "fit" / "000000.json").stat().st_mtime_ns != mtime
 
 
+def test_on_todo_counts_the_frames_left_to_fit(toy_take):
+    """The CLI's progress bar total: frames to fit, without those already fitted."""
+    from scapecap.fit.frame import FitConfig
+
+    config = FitConfig(evaluations=100, particles=20)
+    seen = []
+    fit_run.fit_take(toy_take, config=config, model_path="toy", frames="0", on_todo=seen.append)
+    fit_run.fit_take(toy_take, config=config, model_path="toy", on_todo=seen.append)
+    fit_run.fit_take(toy_take, config=config, model_path="toy", on_todo=seen.append)
+    fit_run.fit_take(toy_take, config=config, model_path="toy", force=True, frames="1", on_todo=seen.append)
+    assert seen == [1, 1, 0, 1]
+
+
 def test_failed_frame_reported_others_go_on(tmp_path):
     take = make_toy_take(tmp_path / "t", n_frames=3, empty=("000001",))
     r = invoke(take)
