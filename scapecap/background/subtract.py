@@ -361,12 +361,21 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
             take.close()
             cv2.setNumThreads(threads)  # the caller's setting back
     else:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context(), initializer=_init_worker,
-                                 initargs=(take, options, masks_dir, force)) as pool:
-            for r in pool.map(_run_task, tasks):
-                results += r
-                if progress:
-                    progress(len(r))
+        # OpenCV's worker threads must not be running when this process forks: a child that
+        # then calls cv2.setNumThreads (each worker does) waits for threads it does not have.
+        # That hung the workers after the caller had run parallel OpenCV code just before
+        # (a 320x240 float blur, then the pool at once); one thread here stops them first.
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context(), initializer=_init_worker,
+                                     initargs=(take, options, masks_dir, force)) as pool:
+                for r in pool.map(_run_task, tasks):
+                    results += r
+                    if progress:
+                        progress(len(r))
+        finally:
+            cv2.setNumThreads(threads)
     order = {c: i for i, c in enumerate(take.camera_names)}
     index = {f: i for i, f in enumerate(frames)}
     results.sort(key=lambda r: (order[r.camera], index[r.frame]))

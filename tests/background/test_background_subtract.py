@@ -3,6 +3,8 @@
 import json
 import os
 import shutil
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -151,6 +153,24 @@ def test_missing_background_names_camera(toy, tmp_path):
     assert r.exit_code == 2
     assert "cam1" in r.output and "background" in r.output
     assert not (root / "masks").exists()  # checked before anything is written
+
+
+def test_worker_processes_start_after_parallel_opencv_work_in_the_caller(toy, tmp_path):
+    """The caller ran multi-threaded OpenCV code just before the pool forked (as the tests' toy
+    takes do): the workers used to hang in cv2.setNumThreads. In a subprocess, with a timeout."""
+    root = _copy(toy, tmp_path)
+    code = (
+        "import numpy as np\n"
+        "from scapecap.background.toy import background_image\n"
+        "from scapecap.background.subtract import Options, subtract_take\n"
+        "from scapecap.io.take import Take\n"
+        "background_image((320, 240), np.random.default_rng(0))\n"
+        f"take = Take.open({str(root)!r})\n"
+        "res = subtract_take(take, None, Options(), take.root / 'masks', jobs=2)\n"
+        "print(len(res), sum(r.status == 'written' for r in res))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == ["6", "6"]
 
 
 def test_background_size_differs(toy, tmp_path):
