@@ -52,7 +52,7 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
 
     Frames come from frames/<cam>/ or videos/<cam>.mp4, clean plates from background/<cam>.png
-    (or background/<cam>/, several plates). Existing masks are kept unless --force. When the take
+    (or background/<cam>/, several plates) in the take or its nearest parent folder that has them. Existing masks are kept unless --force. When the take
     has truth/masks/, the IoU per camera is printed; masks/summary.json records the run.
     """
     from tqdm import tqdm
@@ -76,11 +76,15 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     with tqdm(total=total, unit="cam-frame", desc="subtract-background", leave=False) as bar:
         results = subtract_take(take, frames, options, out_dir, jobs=jobs, force=force, progress=bar.update)
     sizes = {c.name: c.size_wh[0] * c.size_wh[1] for c in take.cameras}
-    summary = summarize(results, take.camera_names, options, sizes)
+    found = {cam: take.plate_files(cam) for cam in take.camera_names}
+    summary = summarize(results, take.camera_names, options, sizes, {cam: files for cam, (_, files) in found.items()})
     write_summary(out_dir, summary)
     written = sum(r.status == "written" for r in results)
     kept = sum(r.status == "kept" for r in results)
     click.echo(f"{out_dir}: {written} mask(s) written, {kept} kept ({method})")
+    shared = sorted({str(d) for d, _ in found.values() if d is not None and d != take.root / "background"})
+    if shared and method == "horprasert":
+        click.echo(f"  clean plates from {', '.join(shared)} (a parent folder of the take)")
     for cam, s in summary["cameras"].items():
         if s["iou_mean"] is not None:
             click.echo(f"  {cam}: IoU vs truth mean {s['iou_mean']:.4f}, min {s['iou_min']:.4f} over {s['frames']} frame(s)")

@@ -382,9 +382,11 @@ def subtract_take(take: Take, frames: list[str] | None = None, options: Options 
     return results
 
 
-def summarize(results: list[FrameResult], camera_names: list[str], options: Options, image_px: dict) -> dict:
+def summarize(results: list[FrameResult], camera_names: list[str], options: Options, image_px: dict,
+              plates: dict | None = None) -> dict:
     """The ``masks/summary.json`` document: per camera mean/min IoU (when truth exists), frames,
-    foreground and shadow fractions of the image, with the method and thresholds used."""
+    foreground and shadow fractions of the image, and the clean-plate files used (``plates``:
+    {camera: [path, ...]}, when given), with the method and thresholds used."""
     cams = {}
     for cam in camera_names:
         rs = [r for r in results if r.camera == cam]
@@ -401,6 +403,8 @@ def summarize(results: list[FrameResult], camera_names: list[str], options: Opti
             "foreground_fraction": float(np.mean([r.fg_px / image_px[cam] for r in written])) if written else None,
             "shadow_fraction": float(np.mean(shadow)) if shadow else None,
         }
+        if plates is not None:
+            cams[cam]["plates"] = [str(p) for p in plates.get(cam, [])]
     return {
         "format_version": FORMAT_VERSION,
         "method": options.method,

@@ -1,7 +1,7 @@
 """A take on disk (DESIGN.md, "A take on disk").
 
 ``<take>/frames/<cam>/<frame>.png|jpg`` or ``<take>/videos/<cam>.mp4``; ``background/<cam>.png`` or
-``background/<cam>/*``; ``masks/<cam>/<frame>.png`` written by ``subtract-background``; a
+``background/<cam>/*`` (in the take or a parent folder); ``masks/<cam>/<frame>.png`` written by ``subtract-background``; a
 calibration in the take or a parent folder. Camera order is the calibration's order.
 """
 
@@ -205,16 +205,27 @@ class Take:
         return cam in self._frame_files or cam in self._videos
 
     # ------------------------------------------------------------------ background
+    def plate_files(self, cam: str) -> tuple[Path | None, list[Path]]:
+        """Clean plates of camera ``cam``: (the ``background/`` folder they are in, the files).
+
+        Every image in ``background/<cam>/``, or ``background/<cam>.<ext>``, in the take folder
+        or else the nearest parent folder that has one for this camera (one set of plates may
+        serve a session's takes, like a calibration). ``(None, [])`` when there is none.
+        """
+        for folder in [self.root, *self.root.resolve().parents]:
+            bdir = folder / "background"
+            files = list_images(bdir / cam) if (bdir / cam).is_dir() else []
+            files = files or [bdir / f"{cam}{s}" for s in IMAGE_SUFFIXES if (bdir / f"{cam}{s}").is_file()][:1]
+            if files:
+                return bdir, files
+        return None, []
+
     def background_plates(self, cam: str) -> list[np.ndarray]:
-        """Clean plates of camera ``cam``: ``background/<cam>.<ext>`` or every image in ``background/<cam>/``."""
-        bdir = self.root / "background"
-        folder = bdir / cam
-        if folder.is_dir():
-            files = list_images(folder)
-        else:
-            files = [bdir / f"{cam}{s}" for s in IMAGE_SUFFIXES if (bdir / f"{cam}{s}").is_file()][:1]
+        """Clean plates of camera ``cam`` (:meth:`plate_files`), (H, W, 3) uint8 BGR each."""
+        files = self.plate_files(cam)[1]
         if not files:
-            raise InputError(f"{bdir}: no clean plate for camera '{cam}' (expected background/{cam}.png or background/{cam}/)")
+            raise InputError(f"{self.root / 'background'}: no clean plate for camera '{cam}' (expected "
+                             f"background/{cam}.png or background/{cam}/, in the take or a parent folder)")
         w, h = self.camera(cam).size_wh
         plates = []
         for p in files:

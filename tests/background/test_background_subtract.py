@@ -173,6 +173,29 @@ def test_worker_processes_start_after_parallel_opencv_work_in_the_caller(toy, tm
     assert out.stdout.split() == ["6", "6"]
 
 
+def test_clean_plates_from_a_parent_folder_serve_the_take(toy, tmp_path):
+    """A session's plates in session/background/ serve session/take/; the take's own win."""
+    own = _copy(toy, tmp_path / "own")
+    assert run_cli(own).exit_code == 0
+    session = tmp_path / "session"
+    root = _copy(toy, session)
+    shutil.move(str(root / "background"), str(session / "background"))
+    r = run_cli(root)
+    assert r.exit_code == 0, r.output
+    assert f"clean plates from {session / 'background'}" in r.output
+    for cam in ("cam0", "cam1"):
+        for f in ("000000", "000001", "000002"):
+            assert np.array_equal(read_mask(root / "masks" / cam / f"{f}.png"), read_mask(own / "masks" / cam / f"{f}.png"))
+    summary = json.loads((root / "masks" / "summary.json").read_text())
+    assert summary["cameras"]["cam1"]["plates"] == [str(session / "background" / "cam1.png")]
+    # a plate in the take itself is preferred over the session's
+    (root / "background").mkdir()
+    shutil.copy(session / "background" / "cam0.png", root / "background" / "cam0.png")
+    take = Take.open(root)
+    assert take.plate_files("cam0") == (root / "background", [root / "background" / "cam0.png"])
+    assert take.plate_files("cam1")[0] == session / "background"
+
+
 def test_background_size_differs(toy, tmp_path):
     root = _copy(toy, tmp_path)
     cv2.imwrite(str(root / "background" / "cam0.png"), np.zeros((100, 100, 3), np.uint8))
