@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from scapecap.body import skeleton as sk
+from scapecap.geometry.camera import camera_scales
 from scapecap.render.cost import DEFAULT_A, ObservedSilhouettes, distance_transform
 from scapecap.render.silhouette import SilhouetteRenderer
 from scapecap.track.model import STATE_DIM, CylinderBody
@@ -177,7 +178,7 @@ class TrackCost:
     ----------
     body : CylinderBody
     cameras : list of Camera, full resolution.
-    scale : float, working image scale (e.g. 0.25 for 640x480 cameras -> 160x120).
+    scale : float, working image scale (e.g. 0.25 for 640x480 cameras -> 160x120); or one per camera.
     a : float, eq. 5 weight of the model-outside-silhouette term.
     edge_weight, penetration_weight, prior_weight : float
     backend : renderer backend ('auto', 'gl', 'cpu').
@@ -191,13 +192,13 @@ class TrackCost:
                  prior_weight: float = PRIOR_WEIGHT, backend: str = "auto", undistort: bool = True):
         self.body = body
         self.cameras = list(cameras)
-        self.scale = float(scale)
+        self.scale = camera_scales(scale, len(self.cameras))  # per camera
         self.a = float(a)
         self.edge_weight = float(edge_weight)
         self.penetration_weight = float(penetration_weight)
         self.prior_weight = float(prior_weight)
         self.undistort = undistort
-        self.renderer = SilhouetteRenderer(self.cameras, body.faces, scale=scale, backend=backend)
+        self.renderer = SilhouetteRenderer(self.cameras, body.faces, scale=self.scale, backend=backend)
         self.pairs, self.d0 = penetration_pairs(body)
         self.observed = None
         self.edges = None

@@ -67,6 +67,7 @@ import numpy as np
 
 from scapecap.body import skeleton as sk
 from scapecap.fit.anneal import AnnealedSearch
+from scapecap.geometry.camera import camera_scales
 from scapecap.geometry.rotations import wrap_angle  # noqa: F401  (re-exported for callers)
 from scapecap.track.cost import PENETRATION_WEIGHT, PRIOR_WEIGHT, TrackCost, neutral_pose
 from scapecap.track.extremities import extremity_hypotheses, hull_extremities
@@ -145,7 +146,8 @@ class TrackSettings:
     init_noise : the same for initializations.
     translation_sigma_m : diffusion sigma of T at layer 0 (frame to frame), meters.
     decay : factor on the sigmas from layer to layer. survival : target ESS / N per layer.
-    scale : working image scale (None: cameras scaled to ``WORK_WIDTH_PX`` wide).
+    scale : working image scale (None: each camera scaled to ``WORK_WIDTH_PX`` wide, or kept
+        when narrower).
     headings : orientations tried by the heading search.
     heading_probes : heading offsets (radians) searched from the initialization's winner.
     init_limb_swaps : the initialization's limb-swap branch (module docstring, step 2).
@@ -260,9 +262,9 @@ class Tracker:
         self.body_scale = 1.0
         self.body_width = 1.0
         scale = settings.scale
-        if scale is None:
-            scale = min(1.0, WORK_WIDTH_PX / max(c.width for c in self.cameras))
-        self.work_scale = float(scale)
+        if scale is None:  # each camera on its own: a mixed rig's small cameras are not scaled twice
+            scale = [min(1.0, WORK_WIDTH_PX / c.width) for c in self.cameras]
+        self.work_scale = camera_scales(scale, len(self.cameras))
         self.cost = TrackCost(self.body, self.cameras, scale=self.work_scale, edge_weight=settings.edge_weight,
                               penetration_weight=settings.penetration_weight, prior_weight=settings.prior_weight,
                               backend=backend, undistort=undistort)

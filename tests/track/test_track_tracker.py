@@ -209,3 +209,25 @@ def test_swap_limbs_brings_back_a_stride_found_the_wrong_way_round(setup):
     assert c < c_wrong and c < 1.5 * c_true
     for dofs in (left, right):
         assert np.abs(st[dofs] - x[dofs]).max() < 0.5 * np.abs(wrong[dofs] - x[dofs]).max()
+
+
+def test_each_camera_is_scaled_to_the_working_width_on_its_own(setup):
+    """A mixed rig (320 and 640 pixels wide): each camera goes to 160 pixels, not both by the
+    widest one's factor; the per-camera scales reach the cost's masks."""
+    body, cams, truth, _ = setup
+    mixed = [cams[0].scaled(2.0), cams[1].scaled(4.0), cams[2], cams[3].scaled(0.5)]  # 320, 640, 160, 80 px
+    from scapecap.render.silhouette import SilhouetteRenderer
+
+    with SilhouetteRenderer(mixed, body.faces) as r:
+        masks = r.render(body.vertices(truth[:1])[0])  # a list: the views differ in size
+    tr = Tracker(mixed, FAST, body=body, undistort=False)
+    try:
+        assert tr.work_scale == (0.5, 0.25, 1.0, 1.0)
+        tr.cost.set_frame(list(masks))
+        assert [m.shape for m in tr.cost.observed.masks] == [(120, 160)] * 3 + [(60, 80)]
+        assert tr.cost.costs(truth[:1])[0] < tr.cost.costs(truth[:1] + 0.05)[0]
+    finally:
+        tr.release()
+    fixed = Tracker(mixed, TrackSettings(scale=0.25), body=body, undistort=False)
+    assert fixed.work_scale == (0.25,) * 4
+    fixed.release()
