@@ -52,8 +52,9 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
 
     Frames come from frames/<cam>/ or videos/<cam>.mp4, clean plates from background/<cam>.png
-    (or background/<cam>/, several plates) in the take or its nearest parent folder that has them. Existing masks are kept unless --force. When the take
-    has truth/masks/, the IoU per camera is printed; masks/summary.json records the run.
+    (or background/<cam>/, several plates) in the take or its nearest parent folder that has them.
+    Existing masks are kept unless --force. When the take has truth/masks/, the IoU per camera is
+    printed; masks/summary.json records the run.
     """
     from tqdm import tqdm
 

@@ -42,7 +42,8 @@ from scapecap.fit.frame import FULL_FINISH_POLISH, FitConfig  # noqa: E402
 @click.option("--silhouette-weight", "a", type=click.FloatRange(0, 1), default=FitConfig.a, show_default=True,
               help="Weight a of the model-outside-silhouette term of eq. 5 (default 0.5; the paper: more, for clothing).")
 @click.option("--max-width", type=click.IntRange(min=0), default=FitConfig.max_width, show_default=True,
-              help="Widest image of the search, pixels: each wider camera is searched scaled down (0: full resolution).")
+              help="Widest image of the search, pixels: each wider camera is searched scaled down "
+                   "(0: full resolution).")
 @click.option("--shared-shape", is_flag=True, help="One shape for all frames, then per-frame pose refinement.")
 @click.option("--no-refine", is_flag=True, help="Skip the deterministic refinement after the search.")
 @click.option("--force", is_flag=True, help="Refit frames already fitted.")
@@ -81,8 +82,8 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
 
     try:
         res = fit_take(take, out_dir, frames=frames, views=views, cameras=cameras, config=config, seed=seed, jobs=jobs,
-                       shared=shared_shape, force=force, model_path=model_path, track_path=track_path, on_frame=on_frame,
-                       on_todo=on_todo)
+                       shared=shared_shape, force=force, model_path=model_path, track_path=track_path,
+                       on_frame=on_frame, on_todo=on_todo)
     finally:
         bar.close()
     if res.skipped:

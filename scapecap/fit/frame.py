@@ -1207,8 +1207,8 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     ----------
     model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
     likelihoods : (coarse, medium, fine) likelihood objects: medium on the low-res faces at
-        :func:`search_scale`'s per-camera scales, coarse at ``config.coarse_scale`` times those, fine on the full faces
-        at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
+        :func:`search_scale`'s per-camera scales, coarse at ``config.coarse_scale`` times those,
+        fine on the full faces at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
         serves all levels (and the full model is used everywhere).
     init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.
     rng : np.random.Generator.

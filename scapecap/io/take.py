@@ -1,8 +1,9 @@
 """A take on disk (DESIGN.md, "A take on disk").
 
 ``<take>/frames/<cam>/<frame>.png|jpg`` or ``<take>/videos/<cam>.mp4``; ``background/<cam>.png`` or
-``background/<cam>/*`` (in the take or a parent folder); ``masks/<cam>/<frame>.png`` written by ``subtract-background``; a
-calibration in the take or a parent folder. Camera order is the calibration's order.
+``background/<cam>/*`` (in the take or a parent folder); ``masks/<cam>/<frame>.png`` written by
+``subtract-background``; a calibration in the take or a parent folder. Camera order is the
+calibration's order.
 """
 
 from __future__ import annotations

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scapecap.render import context as _context
 from scapecap.geometry.camera import camera_scales, scaled_cameras
+from scapecap.render import context as _context
 from scapecap.render.raster import render_silhouette_cpu
 
 #: Near and far clipping planes (meters) for the GL projection; depth itself is not used.

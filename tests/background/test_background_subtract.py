@@ -185,7 +185,8 @@ def test_clean_plates_from_a_parent_folder_serve_the_take(toy, tmp_path):
     assert f"clean plates from {session / 'background'}" in r.output
     for cam in ("cam0", "cam1"):
         for f in ("000000", "000001", "000002"):
-            assert np.array_equal(read_mask(root / "masks" / cam / f"{f}.png"), read_mask(own / "masks" / cam / f"{f}.png"))
+            mine, theirs = (read_mask(r / "masks" / cam / f"{f}.png") for r in (root, own))
+            assert np.array_equal(mine, theirs)
     summary = json.loads((root / "masks" / "summary.json").read_text())
     assert summary["cameras"]["cam1"]["plates"] == [str(session / "background" / "cam1.png")]
     # a plate in the take itself is preferred over the session's

@@ -258,7 +258,8 @@ def test_likelihood_with_a_scale_per_camera():
     both = L.costs(np.stack([v, moved]))
     assert both[0] < both[1] / 4  # the true mesh (downscaled masks: not exactly 0) against a 3 cm shift
     # the same costs as the views' own single-scale likelihoods, averaged over the views
-    singles = [Likelihood([c], [t], f, scale=s, undistort=False).cost(moved) for c, t, s in zip(cams, truth, (0.5, 1.0))]
+    singles = [Likelihood([c], [t], f, scale=s, undistort=False).cost(moved)
+               for c, t, s in zip(cams, truth, (0.5, 1.0))]
     assert both[1] == pytest.approx(np.mean(singles), rel=1e-9)
     with pytest.raises(ValueError, match="one per camera"):
         Likelihood(cams, list(truth), f, scale=(0.5, 1.0, 1.0), undistort=False)
