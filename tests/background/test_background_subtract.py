@@ -185,7 +185,7 @@ def test_clean_plates_from_a_parent_folder_serve_the_take(toy, tmp_path):
     assert f"clean plates from {session / 'background'}" in r.output
     for cam in ("cam0", "cam1"):
         for f in ("000000", "000001", "000002"):
-            mine, theirs = (read_mask(r / "masks" / cam / f"{f}.png") for r in (root, own))
+            mine, theirs = (read_mask(t / "masks" / cam / f"{f}.png") for t in (root, own))
             assert np.array_equal(mine, theirs)
     summary = json.loads((root / "masks" / "summary.json").read_text())
     assert summary["cameras"]["cam1"]["plates"] == [str(session / "background" / "cam1.png")]
