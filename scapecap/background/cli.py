@@ -84,7 +84,7 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     kept = sum(r.status == "kept" for r in results)
     click.echo(f"{out_dir}: {written} mask(s) written, {kept} kept ({method})")
     shared = sorted({str(d) for d, _ in found.values() if d is not None and d != take.root / "background"})
-    if shared and method == "horprasert":
+    if shared:  # both methods use the plates found
         click.echo(f"  clean plates from {', '.join(shared)} (a parent folder of the take)")
     for cam, s in summary["cameras"].items():
         if s["iou_mean"] is not None:

@@ -66,6 +66,7 @@ import numpy as np
 from scapecap.body.skeleton import JOINT_NAMES  # the named joints of the file formats (DESIGN.md)
 from scapecap.fit.refine import cma_search, pattern_search
 from scapecap.fit.search import Stage, importance_search
+from scapecap.geometry.camera import width_scales
 
 FORMAT_VERSION = 1
 
@@ -378,12 +379,11 @@ class FitConfig:
 
 
 def search_scale(cameras, max_width: int) -> tuple:
-    """Per-camera image scales of the medium search level: 1 for a camera at most ``max_width``
-    pixels wide, else ``max_width / width`` (``max_width`` <= 0: all 1). Each camera is scaled on
-    its own, so a rig that mixes 640- and 1280-pixel cameras searches the small ones at full
-    resolution."""
-    return tuple(1.0 if max_width <= 0 or int(c.width) <= max_width else float(max_width) / int(c.width)
-                 for c in cameras)
+    """Per-camera image scales of the medium search level
+    (:func:`scapecap.geometry.camera.width_scales`): 1 for a camera at most ``max_width`` pixels
+    wide, else ``max_width / width``, so a rig that mixes 640- and 1280-pixel cameras searches
+    the small ones at full resolution."""
+    return width_scales(cameras, max_width)
 
 
 def initial_std(space: BodySpace, config: FitConfig) -> np.ndarray:
@@ -1208,8 +1208,8 @@ def fit_round(model, likelihoods: Sequence, init_pose, init_translation, rng: np
     model : the body model (full resolution; ``model.lowres`` is used for level 0 if present).
     likelihoods : (coarse, medium, fine) likelihood objects: medium on the low-res faces at
         :func:`search_scale`'s per-camera scales, coarse at ``config.coarse_scale`` times those,
-        fine on the full faces at scale 1. Given two, they are (coarse, fine) and fine serves as medium; given one, it
-        serves all levels (and the full model is used everywhere).
+        fine on the full faces at scale 1. Given two, they are (coarse, fine) and fine serves as
+        medium; given one, it serves all levels (and the full model is used everywhere).
     init_pose : (P,) radians, the tracked pose. init_translation : (3,) meters.
     rng : np.random.Generator.
     beta : (B,) or None; if given the shape is fixed to it (``--shared-shape``).

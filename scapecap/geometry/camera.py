@@ -304,6 +304,13 @@ def camera_scales(scale, n: int) -> tuple:
     return tuple(float(v) for v in np.broadcast_to(arr, (n,)))
 
 
+def width_scales(cameras, max_width: float) -> tuple:
+    """Per-camera scales that bring each camera wider than ``max_width`` pixels down to it, and
+    leave the narrower ones at 1 (``max_width`` <= 0: all 1): each camera on its own, so a rig
+    that mixes sizes keeps its small cameras' resolution."""
+    return tuple(1.0 if max_width <= 0 or c.width <= max_width else float(max_width) / c.width for c in cameras)
+
+
 def scaled_cameras(cameras, scales) -> list:
     """``camera.scaled(s)`` for each camera and its scale (the camera itself at 1)."""
     return [c.scaled(s) if s != 1.0 else c for c, s in zip(cameras, scales)]

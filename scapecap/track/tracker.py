@@ -67,7 +67,7 @@ import numpy as np
 
 from scapecap.body import skeleton as sk
 from scapecap.fit.anneal import AnnealedSearch
-from scapecap.geometry.camera import camera_scales
+from scapecap.geometry.camera import camera_scales, width_scales
 from scapecap.geometry.rotations import wrap_angle  # noqa: F401  (re-exported for callers)
 from scapecap.track.cost import PENETRATION_WEIGHT, PRIOR_WEIGHT, TrackCost, neutral_pose
 from scapecap.track.extremities import extremity_hypotheses, hull_extremities
@@ -263,7 +263,7 @@ class Tracker:
         self.body_width = 1.0
         scale = settings.scale
         if scale is None:  # each camera on its own: a mixed rig's small cameras are not scaled twice
-            scale = [min(1.0, WORK_WIDTH_PX / c.width) for c in self.cameras]
+            scale = width_scales(self.cameras, WORK_WIDTH_PX)
         self.work_scale = camera_scales(scale, len(self.cameras))
         self.cost = TrackCost(self.body, self.cameras, scale=self.work_scale, edge_weight=settings.edge_weight,
                               penetration_weight=settings.penetration_weight, prior_weight=settings.prior_weight,
