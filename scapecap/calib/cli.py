@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import numpy as np
 
 from scapecap.errors import InputError
 
@@ -93,11 +94,19 @@ def command(board_images, board_path, output, floor_image, truth, print_board, p
 @click.option("--units", type=click.Choice(["m", "mm"]), default=None,
               help="Units of a TOML input (default: millimetres detected from the camera centres).")
 @click.option("--image-size", default=None, help="WxH for EasyMocap input files that do not store image sizes.")
-def convert_command(src, dst, units, image_size):
+@click.option("--up", default=None, type=click.Choice(["auto", "+x", "-x", "+y", "-y", "+z", "-z"]),
+              help="Turn the world so that this source direction is +Z (auto: from the cameras, which "
+                   "must stand upright).")
+@click.option("--floor-from", "floor_from", type=click.Path(path_type=Path), default=None,
+              help="A take filmed with this calibration, after subtract-background: its subject's "
+                   "feet put the floor at z = 0.")
+def convert_command(src, dst, units, image_size, up, floor_from):
     """Convert a calibration between scapecap YAML, Anipose/FreeMoCap/Pose2Sim TOML and EasyMocap
-    intri.yml/extri.yml (chosen by file name).
+    intri.yml/extri.yml (chosen by file name), optionally re-expressed in scapecap's world
+    (+Z up, floor at z = 0) with --up and --floor-from.
 
-    Example: scapecap convert-calibration calibration.toml calibration.yaml
+    Examples: scapecap convert-calibration calibration.toml calibration.yaml;
+    scapecap convert-calibration yup.yaml take/calibration.yaml --up auto --floor-from take
     """
     from scapecap.io.calibration import read_calibration_with_metadata, write_calibration
 
@@ -110,6 +119,22 @@ def convert_command(src, dst, units, image_size):
         except ValueError:
             raise InputError(f"--image-size: expected WxH (e.g. 640x480); got {image_size!r}") from None
         lookup = lambda name: wh  # noqa: E731
+    if Path(dst).resolve() == Path(src).resolve():
+        raise InputError(f"{dst}: is the source calibration; write the converted one elsewhere")
     cameras, metadata = read_calibration_with_metadata(src, size_lookup=lookup, units=units)
+    metadata = dict(metadata or {})
+    if up is not None or floor_from is not None:
+        from scapecap.calib.align import align_world
+
+        cameras, info = align_world(cameras, up or "+z", floor_from, calibration=src)
+        info["source"] = str(src)
+        metadata["world_alignment"] = info
     write_calibration(dst, cameras, metadata or None)
     click.echo(f"wrote {dst}: {len(cameras)} cameras ({', '.join(c.name for c in cameras)})")
+    if "world_alignment" in metadata:
+        info = metadata["world_alignment"]
+        floor = ""
+        if floor_from is not None:
+            floor = f", floor at {-info['translation'][2]:+.3f} m along up from the source origin"
+        click.echo(f"world: source up {np.round(info['up_in_source'], 3).tolist()} turned to +Z "
+                   f"({info['tilt_deg']:.1f} deg){floor}")

@@ -274,6 +274,7 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
     take_dir = Path(take_dir)
     out_dir = Path(out_dir) if out_dir is not None else take_dir / "out"
     take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
+    take.require_z_up()
     chosen = take.select_frames(frames)
     track_path = Path(track_path) if track_path is not None else take_dir / "track" / "cylinders.json"
     if not track_path.is_file():

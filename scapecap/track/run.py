@@ -118,6 +118,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     """
     warn = warn or (lambda msg: None)
     take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
+    take.require_z_up()
     names = take.select_frames(frames)
     if not names:
         raise InputError(f"{take.root}: no frames selected")

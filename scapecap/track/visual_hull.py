@@ -32,6 +32,8 @@ VOLUME_TOP_M = 2.5
 #: Voxel sides of the coarse and fine passes, meters.
 COARSE_VOXEL_M = 0.08
 FINE_VOXEL_M = 0.025
+#: Voxel side of the slab carved under the hull to find the floor (:func:`floor_height`), meters.
+FLOOR_VOXEL_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -227,3 +229,51 @@ def heading_candidates(hull: VisualHull, n_angles: int = 72) -> np.ndarray:
     spread = np.var(xy @ front_direction(h)[:, :2].T, axis=0)
     best = float(h[int(np.argmin(spread))])
     return np.array([best, best + np.pi])
+
+
+def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, half_height: float = 2.5,
+                 min_height: float = 0.8) -> tuple[float, list[float]]:
+    """Height of the floor under a standing or walking subject, in a world whose +Z is up.
+
+    Each frame's visual hull is carved in a box around the rig's convergence point
+    (:func:`scapecap.geometry.world.convergence_point`, ``+-half_width`` across,
+    ``+-half_height`` up and down; the floor need not be at z = 0); the soles lie half a fine
+    voxel below the hull's lowest voxel centre, and the floor is the median of the frames' soles
+    (at least one foot is down in most frames of a walk). The lowest voxel is refined in a slab
+    of 1 cm voxels (:data:`FLOOR_VOXEL_M`) around it.
+
+    Parameters
+    ----------
+    cameras : list of Camera, C, in a z-up world.
+    frames_masks : iterable of per-frame lists of C (H, W) bool masks (or None).
+    min_height : a hull lower than this (meters) is not a person: that frame is skipped.
+
+    Returns
+    -------
+    (floor_z, soles) : the floor's z (meters, world frame) and each used frame's sole height.
+        Raises ValueError when no frame gives a hull.
+    """
+    from scapecap.geometry.world import convergence_point
+
+    centre = convergence_point(cameras)
+    span = np.array([half_width, half_width, half_height])
+    volume = (centre - span, centre + span)
+    soles = []
+    for masks in frames_masks:
+        hull = carve(cameras, masks, volume)
+        if hull.empty or hull.height - hull.bottom < min_height:
+            continue
+        # the lowest 2.5 cm voxel only brackets the soles: carve a 1 cm slab around it
+        low = hull.points[hull.points[:, 2] < hull.bottom + 0.5 * hull.voxel]
+        lo = np.append(low[:, :2].min(axis=0) - hull.voxel, hull.bottom - 2.0 * hull.voxel)
+        hi = np.append(low[:, :2].max(axis=0) + hull.voxel, hull.bottom + 2.0 * hull.voxel)
+        pts, _ = _grid(lo, hi, FLOOR_VOXEL_M)
+        dmaps = _distance_maps([m if (m is not None and np.any(m)) else None for m in masks])
+        keep = carve_points(pts, cameras, dmaps, 0.5 * FLOOR_VOXEL_M, min(2, hull.views))
+        if not keep.any():
+            continue
+        # a kept centre lies within the slack (half a slab voxel) of the silhouettes' cone
+        soles.append(float(pts[keep, 2].min()) + 0.5 * FLOOR_VOXEL_M)
+    if not soles:
+        raise ValueError("no frame's silhouettes carve a person-sized visual hull")
+    return float(np.median(soles)), soles

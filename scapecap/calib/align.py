@@ -1,0 +1,88 @@
+"""Re-express a calibration in scapecap's world: +Z up, the floor at z = 0 (``convert-calibration
+--up --floor-from``).
+
+The up direction comes from the cameras (:func:`scapecap.geometry.world.cameras_up`) or is
+named; the floor from the subject's visual hull in a take's masks
+(:func:`scapecap.track.visual_hull.floor_height`). The rotation is the smallest one taking up to
++Z, so the horizontal axes move as little as possible; the horizontal origin stays where it was.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from scapecap.errors import InputError
+from scapecap.geometry.world import AXES, angle_deg, cameras_up, rotation_between, transform_cameras
+
+#: Frames of the take (spread evenly over it) whose hulls give the floor.
+FLOOR_FRAMES = 5
+
+
+def up_direction(cameras, up: str) -> np.ndarray:
+    """(3,) unit up direction of the calibration's world: 'auto' (from the cameras) or a signed
+    axis name ('+y', '-z', ...)."""
+    if up == "auto":
+        return cameras_up(cameras)
+    if up not in AXES:
+        raise InputError(f"--up: expected auto or one of {', '.join(AXES)}; got {up!r}")
+    return np.asarray(AXES[up], dtype=np.float64)
+
+
+def take_masks(take_dir, calibration, n_frames: int = FLOOR_FRAMES):
+    """Masks of up to ``n_frames`` frames spread over a take: a list of per-frame camera lists
+    (the calibration's camera order). Raises InputError when the take has no masks."""
+    from scapecap.io.take import Take
+
+    take = Take.open(take_dir, calibration=calibration, require_frames=False)
+    mroot = Path(take.root) / "masks"
+    if not any((mroot / c).is_dir() for c in take.camera_names):
+        raise InputError(f"{mroot}: no masks for any camera (run `scapecap subtract-background {take.root}` first)")
+    names = take.frame_names
+    if not names:
+        raise InputError(f"{take.root}: no frames")
+    pick = sorted({names[int(round(i))] for i in np.linspace(0, len(names) - 1, min(n_frames, len(names)))})
+    return take.camera_names, [take.read_masks(f) for f in pick]
+
+
+def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_frames: int = FLOOR_FRAMES):
+    """The cameras in a +Z-up world with (given a take) the floor at z = 0.
+
+    Parameters
+    ----------
+    cameras : list of Camera, the calibration as read.
+    up : 'auto' or a signed axis name, the source world's up (see :func:`up_direction`).
+    take_dir : a take filmed with this calibration, with masks: its subject's visual hull places
+        the floor. None keeps the height origin.
+    calibration : the calibration file (for opening the take); default: the take's own.
+
+    Returns
+    -------
+    (cameras, info) : the re-expressed cameras (same order, same images), and a dict for the
+        file's metadata: ``up_in_source``, ``rotation`` and ``translation`` (``x_new = rotation
+        @ x_old + translation``, meters), ``tilt_deg``, and with a take ``floor_soles_z_m``.
+    """
+    u = up_direction(cameras, up)
+    rot = rotation_between(u, (0.0, 0.0, 1.0))
+    moved = transform_cameras(cameras, rot, np.zeros(3))
+    shift = np.zeros(3)
+    info = {"up_in_source": u.tolist(), "tilt_deg": angle_deg(u, (0.0, 0.0, 1.0))}
+    if take_dir is not None:
+        from scapecap.track.visual_hull import floor_height
+
+        names, frames_masks = take_masks(take_dir, calibration)
+        by_name = {c.name: c for c in moved}
+        missing = [n for n in names if n not in by_name]
+        if missing:
+            raise InputError(f"{take_dir}: camera(s) {', '.join(missing)} are not in the calibration")
+        try:
+            floor, soles = floor_height([by_name[n] for n in names], frames_masks)
+        except ValueError as exc:
+            raise InputError(f"{take_dir}: cannot place the floor: {exc}") from None
+        shift = np.array([0.0, 0.0, -floor])
+        moved = transform_cameras(moved, np.eye(3), shift)
+        info["floor_soles_z_m"] = [round(s - floor, 4) for s in soles]
+    info["rotation"] = rot.tolist()
+    info["translation"] = shift.tolist()
+    return moved, info

@@ -1,0 +1,127 @@
+"""``convert-calibration --up --floor-from``: a calibration in another world frame re-expressed in
+scapecap's (+Z up, floor at z = 0); the stages that need that frame refuse other worlds."""
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from scapecap.cli import main
+from scapecap.geometry.world import transform_cameras
+from scapecap.io.calibration import read_calibration, read_calibration_with_metadata, write_calibration
+from scapecap.io.files import write_image
+from scapecap.render.silhouette import SilhouetteRenderer
+from scapecap.render.standin import ring_cameras, standin_body
+from scapecap.track.visual_hull import floor_height
+
+Y_UP = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # x' = x, y' = z, z' = -y
+SHIFT = np.array([0.3, 1.2, -0.5])
+
+
+def _run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def masks_of(cams, shifts):
+    """Per frame, the stand-in body's silhouettes moved by each (3,) shift (z-up world)."""
+    v, f = standin_body("low")
+    with SilhouetteRenderer(cams, f) as r:
+        return [list(r.render(v + np.asarray(s))) for s in shifts], float(v[:, 2].min())
+
+
+@pytest.fixture(scope="module")
+def scene():
+    cams = ring_cameras(4, (320, 240))
+    masks, bottom = masks_of(cams, [(0, 0, 0), (0.2, -0.1, 0.0), (-0.1, 0.15, 0.0)])
+    return cams, masks, bottom
+
+
+def test_floor_height_is_the_lowest_point_of_the_subject(scene):
+    cams, masks, bottom = scene
+    floor, soles = floor_height(cams, masks)
+    assert len(soles) == 3
+    assert abs(floor - bottom) < 0.025
+    # the same in a world whose floor is 1.2 m lower (z up, origin higher)
+    raised = transform_cameras(cams, np.eye(3), (0, 0, -1.2))
+    assert abs(floor_height(raised, masks)[0] - (bottom - 1.2)) < 0.025
+
+
+def test_floor_height_without_a_person(scene):
+    cams, masks, _ = scene
+    empty = [[np.zeros_like(m) for m in masks[0]]]
+    with pytest.raises(ValueError, match="person-sized"):
+        floor_height(cams, empty)
+
+
+def make_take(root, cams, masks, calib_name):
+    for k, frame in enumerate(masks):
+        for cam, m in zip(cams, frame):
+            write_image(root / "masks" / cam.name / f"{k:06d}.png", m.astype(np.uint8) * 255)
+    write_calibration(root / calib_name, cams)
+    return root
+
+
+def test_a_y_up_calibration_is_refused_then_converted(tmp_path, scene):
+    cams, masks, bottom = scene
+    yup = transform_cameras(cams, Y_UP, SHIFT)
+    take = make_take(tmp_path / "take", yup, masks, "calibration.yaml")
+    r = _run("track-cylinders", take)
+    assert r.exit_code == 2
+    line = r.output.strip()
+    assert "\n" not in line and "calibration.yaml" in line and "not +Z up" in line and "nearest +y" in line
+    assert "rename it to calibration.source.yaml" in line and "convert-calibration" in line
+    assert not (take / "track").exists()
+    r = _run("fit", take)
+    assert r.exit_code == 2 and "not +Z up" in r.output
+
+    (take / "calibration.yaml").rename(take / "calibration.source.yaml")
+    src = take / "calibration.source.yaml"
+    r = _run("convert-calibration", src, src, "--up", "auto")
+    assert r.exit_code == 2 and "is the source" in r.output
+    r = _run("convert-calibration", src, take / "calibration.yaml", "--up", "auto", "--floor-from", take)
+    assert r.exit_code == 0, r.output
+    assert "turned to +Z (90.0 deg)" in r.output
+    got, meta = read_calibration_with_metadata(take / "calibration.yaml")
+    info = meta["world_alignment"]
+    np.testing.assert_allclose(info["up_in_source"], [0, 1, 0], atol=1e-9)
+    for a, b in zip(got, cams):  # the z-up rig again: same rotations, the floor under the body's feet
+        np.testing.assert_allclose(a.R, b.R, atol=1e-9)
+        np.testing.assert_allclose(a.center[:2], b.center[:2] + [SHIFT[0], -SHIFT[2]], atol=1e-9)
+        assert abs(a.center[2] - (b.center[2] - bottom)) < 0.025
+    # the converted take is accepted (the check passes; the next complaint is the missing frames/track)
+    r = _run("fit", take)
+    assert r.exit_code == 2 and "not +Z up" not in r.output
+
+
+def test_floor_from_a_take_without_masks(tmp_path, scene):
+    cams, _, _ = scene
+    take = tmp_path / "take"
+    (take / "frames").mkdir(parents=True)
+    write_calibration(take / "calibration.source.yaml", cams)
+    r = _run("convert-calibration", take / "calibration.source.yaml", tmp_path / "out.yaml", "--floor-from", take)
+    assert r.exit_code == 2 and "no masks" in r.output
+    assert not (tmp_path / "out.yaml").exists()
+
+
+def test_up_named_without_a_take_only_turns(tmp_path, scene):
+    cams, _, _ = scene
+    write_calibration(tmp_path / "yup.yaml", transform_cameras(cams, Y_UP, SHIFT))
+    r = _run("convert-calibration", tmp_path / "yup.yaml", tmp_path / "z.toml", "--up", "+y")
+    assert r.exit_code == 0, r.output
+    for a, b in zip(read_calibration(tmp_path / "z.toml"), cams):
+        np.testing.assert_allclose(a.R, b.R, atol=1e-9)
+        np.testing.assert_allclose(a.center, b.center + Y_UP.T @ SHIFT, atol=1e-9)
+
+
+def test_a_z_up_world_with_the_floor_elsewhere_is_refused_then_converted(tmp_path, scene):
+    cams, masks, bottom = scene
+    high = transform_cameras(cams, np.eye(3), (0, 0, -1.5))  # origin 1.5 m above the floor
+    take = make_take(tmp_path / "take", high, masks, "calibration.yaml")
+    r = _run("track-cylinders", take)
+    assert r.exit_code == 2 and "floor is not at z = 0" in r.output and "0.20 m below" in r.output
+    (take / "calibration.yaml").rename(take / "calibration.source.yaml")
+    r = _run("convert-calibration", take / "calibration.source.yaml", take / "calibration.yaml",
+             "--floor-from", take)
+    assert r.exit_code == 0, r.output
+    for a, b in zip(read_calibration(take / "calibration.yaml"), cams):
+        np.testing.assert_allclose(a.R, b.R, atol=1e-9)
+        assert abs(a.center[2] - (b.center[2] - bottom)) < 0.025
