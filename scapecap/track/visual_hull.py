@@ -237,10 +237,12 @@ def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, h
 
     Each frame's visual hull is carved in a box around the rig's convergence point
     (:func:`scapecap.geometry.world.convergence_point`, ``+-half_width`` across,
-    ``+-half_height`` up and down; the floor need not be at z = 0); the soles lie half a fine
-    voxel below the hull's lowest voxel centre, and the floor is the median of the frames' soles
-    (at least one foot is down in most frames of a walk). The lowest voxel is refined in a slab
-    of 1 cm voxels (:data:`FLOOR_VOXEL_M`) around it.
+    ``+-half_height`` up and down; the floor need not be at z = 0). The hull's lowest layer is
+    carved again in a slab of 1 cm voxels (:data:`FLOOR_VOXEL_M`); a kept centre lies within half
+    a voxel outside the silhouettes' cone, so the soles are the lowest kept centre plus half a
+    voxel. The floor is the median of the frames' soles (at least one foot is down in most frames
+    of a walk). On synthetic takes it comes out 0.5-2 cm low: the hull reaches a little below
+    the soles.
 
     Parameters
     ----------
