@@ -1,5 +1,5 @@
-"""Calibration files: scapecap ``calibration.yaml``, Anipose/FreeMoCap/Pose2Sim ``calibration.toml``,
-EasyMocap ``intri.yml`` + ``extri.yml``.
+"""Calibration files: scapecap ``calibration.yaml`` (or the same as ``calibration.json``),
+Anipose/FreeMoCap/Pose2Sim ``calibration.toml``, EasyMocap ``intri.yml`` + ``extri.yml``.
 
 All readers return cameras in the file's listed order (never sorted by name) and raise
 :class:`~scapecap.errors.InputError` naming the file and the field for malformed input.
@@ -18,12 +18,13 @@ import numpy as np
 
 from scapecap.errors import InputError
 from scapecap.geometry.camera import Camera
-from scapecap.io.files import atomic_write_bytes, atomic_write_text, read_text, read_yaml, write_yaml
+from scapecap.io.files import (atomic_write_bytes, atomic_write_text, read_json, read_text, read_yaml, write_json,
+                               write_yaml)
 
 FORMAT_VERSION = 1
 #: A camera centre further than this from the world origin, in file units, means millimetres.
 MM_DETECT_M = 100.0
-CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.toml", "intri.yml")
+CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.json", "calibration.toml", "intri.yml")
 
 
 def _camera(path, where, **fields) -> Camera:
@@ -57,30 +58,69 @@ def _size(path, where, entry, key, name, size_lookup):
     return _field(path, where, entry, key)
 
 
-def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
-    """Read a scapecap ``calibration.yaml``. Returns (cameras, metadata).
+#: Other names of the scapecap format's camera fields, as other tools write them (first found wins).
+FIELD_ALIASES = {
+    "K": ("K", "camera_matrix", "intrinsics", "matrix"),
+    "dist": ("dist", "distortion", "distortions", "dist_coeffs", "distCoeffs", "distortion_coefficients"),
+    "R": ("R", "rotation", "rvec"),
+    "t": ("t", "translation", "tvec", "T"),
+    "image_size": ("image_size", "size", "resolution"),
+}
 
-    Beside the format's 3x3 ``K`` and ``R``, a flat list of 9 numbers (row by row) is read as K and
+
+def _canonical(entry) -> dict:
+    """A camera entry with aliased keys (:data:`FIELD_ALIASES`) under the format's names, and
+    separate ``width`` and ``height`` joined into ``image_size``."""
+    if not isinstance(entry, dict):
+        return entry
+    out = dict(entry)
+    for key, names in FIELD_ALIASES.items():
+        if key not in out:
+            for n in names:
+                if n in entry:
+                    out[key] = entry[n]
+                    break
+    if "image_size" not in out and "width" in entry and "height" in entry:
+        out["image_size"] = [entry["width"], entry["height"]]
+    return out
+
+
+def _camera_entries(path, entries):
+    """(where, entry) of each camera: a list of entries with ``name``, or a mapping name -> entry
+    (in file order)."""
+    if isinstance(entries, dict):
+        return [(f"cameras.{k}", {"name": k, **v} if isinstance(v, dict) and "name" not in v else v)
+                for k, v in entries.items()]
+    if isinstance(entries, list):
+        return [(f"cameras[{i}]", e) for i, e in enumerate(entries)]
+    raise InputError(f"{path}: cameras: expected a list of cameras (or a mapping of names to cameras)")
+
+
+def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
+    """Read a scapecap ``calibration.yaml`` (or the same document as ``calibration.json``).
+    Returns (cameras, metadata).
+
+    Leniencies for files written by other tools: ``format_version`` may be missing; ``cameras``
+    may be a mapping of names to cameras; fields may have other common names
+    (:data:`FIELD_ALIASES`, e.g. ``camera_matrix``, ``rvec``, ``tvec``, ``width`` + ``height``);
+    beside the format's 3x3 ``K`` and ``R``, a flat list of 9 numbers (row by row) is read as K and
     3 numbers as R's Rodrigues vector; ``t`` may be a column; ``dist`` may be missing (none); and
     ``image_size`` may be missing when ``size_lookup(name) -> (w, h)`` gives it (the take's frames).
     """
     path = Path(path)
-    doc = read_yaml(path)
+    doc = read_json(path) if path.suffix.lower() == ".json" else read_yaml(path)
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a mapping with 'cameras'")
-    version = doc.get("format_version")
+    version = doc.get("format_version", FORMAT_VERSION)
     if version != FORMAT_VERSION:
         raise InputError(f"{path}: format_version: expected {FORMAT_VERSION}; got {version!r}")
     units = doc.get("units", "m")
     if units not in ("m", "mm"):
         raise InputError(f"{path}: units: expected 'm' or 'mm'; got {units!r}")
     scale = 0.001 if units == "mm" else 1.0
-    entries = doc.get("cameras")
-    if not isinstance(entries, list):
-        raise InputError(f"{path}: cameras: expected a list of cameras")
     cameras = []
-    for i, e in enumerate(entries):
-        where = f"cameras[{i}]"
+    for where, e in _camera_entries(path, doc.get("cameras")):
+        e = _canonical(e)
         name = _field(path, where, e, "name")
         where = f"camera '{name}'"
         fields = {k: _field(path, where, e, k) for k in ("K", "R", "t")}
@@ -340,13 +380,14 @@ def read_calibration_with_metadata(path, size_lookup=None, units: str | None = N
         return read_calibration_toml(path, units, size_lookup)
     if path.name in ("intri.yml", "extri.yml"):
         return read_calibration_easymocap(path.with_name("intri.yml"), path.with_name("extri.yml"), size_lookup)
-    if suffix in (".yaml", ".yml"):
+    if suffix in (".yaml", ".yml", ".json"):
         return read_calibration_yaml(path, size_lookup)
-    raise InputError(f"{path}: unknown calibration format (expected .yaml, .toml or EasyMocap intri.yml)")
+    raise InputError(f"{path}: unknown calibration format (expected .yaml, .json, .toml or EasyMocap intri.yml)")
 
 
 def write_calibration(path, cameras, metadata=None) -> Path:
-    """Write by the target's name: ``.toml`` Anipose, ``intri.yml`` EasyMocap (plus extri.yml), else scapecap YAML."""
+    """Write by the target's name: ``.toml`` Anipose, ``intri.yml`` EasyMocap (plus extri.yml), ``.json`` the
+    scapecap document as JSON, else scapecap YAML."""
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a folder; give a file name for the calibration")
@@ -355,6 +396,8 @@ def write_calibration(path, cameras, metadata=None) -> Path:
     if path.name == "intri.yml":
         write_calibration_easymocap(path, path.with_name("extri.yml"), cameras)
         return path
+    if path.suffix.lower() == ".json":
+        return write_json(path, calibration_document(cameras, metadata))
     return write_calibration_yaml(path, cameras, metadata)
 
 
@@ -366,4 +409,5 @@ def find_calibration(take_dir) -> Path:
             p = folder / name
             if p.is_file():
                 return p
-    raise InputError(f"{take_dir}: no calibration.yaml, calibration.toml or intri.yml in the take or its parent folders")
+    raise InputError(f"{take_dir}: no calibration.yaml, calibration.json, calibration.toml or intri.yml in the take "
+                     f"or its parent folders")

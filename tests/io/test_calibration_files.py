@@ -216,7 +216,10 @@ def test_malformed_yaml_syntax_and_missing(tmp_path):
     with pytest.raises(InputError, match="not found"):
         read_calibration(tmp_path / "nope.yaml")
     with pytest.raises(InputError, match="unknown calibration format"):
-        (tmp_path / "c.json").write_text("{}")
+        (tmp_path / "c.ini").write_text("[cam0]")
+        read_calibration(tmp_path / "c.ini")
+    (tmp_path / "c.json").write_text('{"cameras": [')
+    with pytest.raises(InputError, match="c.json: not valid JSON"):
         read_calibration(tmp_path / "c.json")
 
 
@@ -279,3 +282,37 @@ def test_find_calibration_in_parent(tmp_path):
     assert find_calibration(take) == (take / "calibration.toml").resolve()
     with pytest.raises(InputError, match="no calibration"):
         find_calibration(tmp_path / "elsewhere")
+
+
+def test_json_round_trip_and_found_in_a_take(tmp_path):
+    cams = rig()
+    write_calibration(tmp_path / "calibration.json", cams, {"note": "json"})
+    got, meta = read_calibration_with_metadata(tmp_path / "calibration.json")
+    assert_same(cams, got)
+    assert meta == {"note": "json"}
+    assert find_calibration(tmp_path) == (tmp_path / "calibration.json").resolve()
+
+
+def test_json_of_another_tool_names_and_mapping(tmp_path):
+    """No format_version, cameras as a mapping in file order, other field names, width + height."""
+    import json
+
+    cams = rig()
+    doc = {"units": "mm", "cameras": {
+        c.name: {"camera_matrix": c.K.ravel().tolist(), "distortion_coefficients": c.dist.tolist(),
+                 "rvec": cv2.Rodrigues(c.R)[0].ravel().tolist(), "tvec": (1000 * c.t).tolist(),
+                 "width": c.size_wh[0], "height": c.size_wh[1]} for c in cams}}
+    p = tmp_path / "cams.json"
+    p.write_text(json.dumps(doc))
+    got = read_calibration(p)
+    assert [c.name for c in got] == ["cam2", "cam10", "cam1"]
+    for a, b in zip(got, cams):
+        assert a.size_wh == b.size_wh
+        np.testing.assert_allclose(a.K, b.K, atol=1e-12)
+        np.testing.assert_allclose(a.dist, b.dist, atol=1e-12)
+        np.testing.assert_allclose(a.R, b.R, atol=1e-9)
+        np.testing.assert_allclose(a.t, b.t, atol=1e-9)
+    del doc["cameras"]["cam10"]["tvec"]
+    p.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=r"cams.json: camera 'cam10': missing key 't'"):
+        read_calibration(p)
