@@ -1,5 +1,6 @@
 """Calibration files: scapecap ``calibration.yaml`` (or the same as ``calibration.json``),
-Anipose/FreeMoCap/Pose2Sim ``calibration.toml``, EasyMocap ``intri.yml`` + ``extri.yml``.
+Anipose/FreeMoCap/Pose2Sim ``calibration.toml``, EasyMocap ``intri.yml`` + ``extri.yml`` (also
+one OpenCV FileStorage ``.yml`` holding both, under any name).
 
 All readers return cameras in the file's listed order (never sorted by name) and raise
 :class:`~scapecap.errors.InputError` naming the file and the field for malformed input.
@@ -366,6 +367,26 @@ def write_calibration_easymocap(intri_path, extri_path, cameras) -> None:
 
 
 # ---------------------------------------------------------------------------- dispatch
+def _is_opencv_storage(path) -> bool:
+    """Whether a .yaml/.yml file is OpenCV FileStorage (a ``%YAML`` header and ``!!opencv-matrix``
+    nodes, which plain YAML readers reject), not plain YAML."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    return head.startswith(b"%YAML") and b"opencv-matrix" in head
+
+
+def _extrinsics_file(path) -> Path:
+    """An OpenCV FileStorage calibration holds its extrinsics (``Rot_``/``R_`` and ``T_`` per
+    camera, EasyMocap names) itself, or they lie in ``extri.yml`` beside it."""
+    fs = _fs_open(path)
+    try:
+        names = _fs_names(path, fs)
+        own = all(not fs.getNode(f"T_{n}").empty() for n in names)
+    finally:
+        fs.release()
+    return Path(path) if own else Path(path).with_name("extri.yml")
+
+
 def read_calibration(path, size_lookup=None, units: str | None = None) -> list[Camera]:
     """Read any supported calibration file (by name/suffix). Returns the cameras in file order."""
     return read_calibration_with_metadata(path, size_lookup, units)[0]
@@ -380,6 +401,8 @@ def read_calibration_with_metadata(path, size_lookup=None, units: str | None = N
         return read_calibration_toml(path, units, size_lookup)
     if path.name in ("intri.yml", "extri.yml"):
         return read_calibration_easymocap(path.with_name("intri.yml"), path.with_name("extri.yml"), size_lookup)
+    if suffix in (".yaml", ".yml") and _is_opencv_storage(path):
+        return read_calibration_easymocap(path, _extrinsics_file(path), size_lookup)
     if suffix in (".yaml", ".yml", ".json"):
         return read_calibration_yaml(path, size_lookup)
     raise InputError(f"{path}: unknown calibration format (expected .yaml, .json, .toml or EasyMocap intri.yml)")

@@ -316,3 +316,23 @@ def test_json_of_another_tool_names_and_mapping(tmp_path):
     p.write_text(json.dumps(doc))
     with pytest.raises(InputError, match=r"cams.json: camera 'cam10': missing key 't'"):
         read_calibration(p)
+
+
+def test_one_opencv_storage_file_with_intrinsics_and_extrinsics(tmp_path):
+    cams = rig()
+    fs = cv2.FileStorage(str(tmp_path / "calibration.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("names", [c.name for c in cams])
+    for c in cams:
+        fs.write(f"K_{c.name}", c.K)
+        fs.write(f"dist_{c.name}", c.dist.reshape(1, -1))
+        fs.write(f"W_{c.name}", c.width)
+        fs.write(f"H_{c.name}", c.height)
+        fs.write(f"Rot_{c.name}", c.R)
+        fs.write(f"T_{c.name}", c.t.reshape(3, 1))
+    fs.release()
+    assert find_calibration(tmp_path) == (tmp_path / "calibration.yml").resolve()
+    assert_same(cams, read_calibration(tmp_path / "calibration.yml"))
+    # intrinsics only: the extrinsics come from extri.yml beside it
+    write_calibration(tmp_path / "intri.yml", cams)
+    (tmp_path / "intri.yml").rename(tmp_path / "lens.yml")
+    assert_same(cams, read_calibration(tmp_path / "lens.yml"))
