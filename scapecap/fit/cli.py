@@ -24,7 +24,9 @@ from scapecap.fit.frame import FULL_FINISH_POLISH, FitConfig  # noqa: E402
 @click.option("--frames", default=None, help="Frames: names, indices 'a,b' or ranges 'i:j[:step]' (default all).")
 @click.option("--views", type=int, default=None, help="Use the first N cameras of the calibration.")
 @click.option("--cameras", default=None, help="Cameras by name, comma-separated.")
-@click.option("--jobs", type=int, default=1, show_default=True, help="Frames fitted in parallel processes.")
+@click.option("--jobs", type=click.IntRange(min=0), default=0,
+              help="Frames fitted in parallel processes (default 0: one per CPU this process may use, "
+                   "at most one per frame; about 0.4 GB each).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
               help="Likelihood evaluations per search round (the paper: about 1,500).")
@@ -60,7 +62,9 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
     """
     from tqdm import tqdm
 
-    from scapecap.fit.run import fit_take, summary_table
+    from scapecap.fit.run import default_jobs, fit_take, summary_table
+
+    jobs = jobs or default_jobs()
 
     if polish is None:
         polish = FULL_FINISH_POLISH if full_finish else FitConfig.polish
