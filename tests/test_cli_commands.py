@@ -22,3 +22,11 @@ def test_subcommand_imports_only_its_stage():
     loaded = out.strip().splitlines()[-1]
     assert "scapecap.background" in loaded
     assert "scapecap.track" not in loaded and "scapecap.fit" not in loaded
+
+
+def test_default_jobs_are_the_cpus_this_process_may_use():
+    import os
+
+    from scapecap.cpus import available_cpus
+
+    assert available_cpus() == len(os.sched_getaffinity(0)) >= 1

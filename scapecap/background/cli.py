@@ -22,7 +22,8 @@ _D = Thresholds()
 @click.option("--frames", "frames_spec", default=None, help="Frames: 'all', names or indices 'a,b', ranges 'i:j[:step]'.")
 @click.option("--method", type=click.Choice(METHODS), default="horprasert", show_default=True,
               help="horprasert: clean-plate model with shadow suppression; mog2: OpenCV MOG2 (no clean plate needed).")
-@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes.")
+@click.option("--jobs", type=click.IntRange(min=0), default=0,
+              help="Worker processes (default 0: one per CPU this process may use).")
 @click.option("--force", is_flag=True, help="Recompute masks that exist already.")
 @click.option("-o", "--output", "masks_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Masks folder (default: TAKE/masks).")
@@ -58,8 +59,10 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     """
     from tqdm import tqdm
 
-    if jobs < 1:
-        raise InputError(f"--jobs: expected >= 1; got {jobs}")
+    if jobs == 0:
+        from scapecap.cpus import available_cpus
+
+        jobs = available_cpus()
     take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)
     if halo_px is None:
         halo_px = 2 if lossy_input(take) else 0

@@ -62,9 +62,10 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
     """
     from tqdm import tqdm
 
-    from scapecap.fit.run import default_jobs, fit_take, summary_table
+    from scapecap.cpus import available_cpus
+    from scapecap.fit.run import fit_take, summary_table
 
-    jobs = jobs or default_jobs()
+    jobs = jobs or available_cpus()
 
     if polish is None:
         polish = FULL_FINISH_POLISH if full_finish else FitConfig.polish

@@ -167,17 +167,6 @@ def _work(task, progress=None):
         return frame, None, f"{type(exc).__name__}: {exc}"
 
 
-def default_jobs() -> int:
-    """Worker processes for ``fit --jobs 0``: the CPUs this process may run on (its affinity
-    mask, else the machine's count)."""
-    import os
-
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
 def _run_tasks(tasks, worker_args, jobs, on_frame, progress=None):
     """Run (frame, ...) tasks in this process or a spawn pool; calls on_frame(frame, record, error)."""
     if jobs <= 1 or len(tasks) <= 1:
