@@ -77,7 +77,8 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     options = Options(method=method, thresholds=thresholds, sigma=sigma)
     out_dir = masks_dir if masks_dir is not None else take.root / "masks"
     total = len(frames) * len(take.camera_names)
-    with tqdm(total=total, unit="cam-frame", desc="subtract-background", leave=False) as bar:
+    # the bar shows after 1 s: none flashes before an input error found at the start
+    with tqdm(total=total, unit="cam-frame", desc="subtract-background", leave=False, delay=1.0) as bar:
         results = subtract_take(take, frames, options, out_dir, jobs=jobs, force=force, progress=bar.update)
     sizes = {c.name: c.size_wh[0] * c.size_wh[1] for c in take.cameras}
     found = {cam: take.plate_files(cam) for cam in take.camera_names}

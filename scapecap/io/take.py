@@ -258,7 +258,8 @@ class Take:
         files = self.plate_files(cam)[1]
         if not files:
             raise InputError(f"{self.root / 'background'}: no clean plate for camera '{cam}' (expected "
-                             f"background/{cam}.png or background/{cam}/, in the take or a parent folder)")
+                             f"background/{cam}.png or background/{cam}/, in the take or a parent folder; "
+                             f"subtract-background --method mog2 needs none)")
         w, h = self.camera(cam).size_wh
         plates = []
         for p in files:
