@@ -27,6 +27,11 @@ def test_subcommand_imports_only_its_stage():
 def test_default_jobs_are_the_cpus_this_process_may_use():
     import os
 
-    from scapecap.cpus import available_cpus
+    from scapecap.cpus import available_cpus, available_memory_bytes, default_jobs
 
     assert available_cpus() == len(os.sched_getaffinity(0)) >= 1
+    assert default_jobs() == available_cpus()
+    mem = available_memory_bytes()
+    assert mem is not None and mem > 0
+    assert default_jobs(mem // 2 + 1) == 1  # memory for one worker only
+    assert default_jobs(1) == available_cpus()

@@ -26,7 +26,7 @@ from scapecap.fit.frame import FULL_FINISH_POLISH, FitConfig  # noqa: E402
 @click.option("--cameras", default=None, help="Cameras by name, comma-separated.")
 @click.option("--jobs", type=click.IntRange(min=0), default=0,
               help="Frames fitted in parallel processes (default 0: one per CPU this process may use, "
-                   "at most one per frame; about 0.4 GB each).")
+                   "as many as the free memory holds at 0.6 GB each, at most one per frame).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--evaluations", type=click.IntRange(min=20), default=FitConfig.evaluations, show_default=True,
               help="Likelihood evaluations per search round (the paper: about 1,500).")
@@ -62,10 +62,10 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
     """
     from tqdm import tqdm
 
-    from scapecap.cpus import available_cpus
-    from scapecap.fit.run import fit_take, summary_table
+    from scapecap.cpus import default_jobs
+    from scapecap.fit.run import WORKER_BYTES, fit_take, summary_table
 
-    jobs = jobs or available_cpus()
+    jobs = jobs or default_jobs(WORKER_BYTES)
 
     if polish is None:
         polish = FULL_FINISH_POLISH if full_finish else FitConfig.polish

@@ -147,6 +147,9 @@ class FrameFitter:
 
 # ---------------------------------------------------------------------- process pool plumbing
 _WORKER: FrameFitter | None = None
+#: Memory to allow a fit worker for ``--jobs 0`` (bytes): one held about 0.39 GB on the bench's
+#: 640x480 take, with the model, its renderers and a frame's masks.
+WORKER_BYTES = 600 * 2**20
 
 
 def _init_worker(args):
