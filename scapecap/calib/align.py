@@ -1,8 +1,8 @@
 """Re-express a calibration in scapecap's world: +Z up, the floor at z = 0 (``convert-calibration
 --up --floor-from``).
 
-The up direction comes from the cameras (:func:`scapecap.geometry.world.cameras_up`) or is
-named; the floor from the subject's visual hull in a take's masks
+The up direction comes from a rig of upright cameras (:func:`scapecap.geometry.world.upright_up`)
+or is named; the floor from the subject's visual hull in a take's masks
 (:func:`scapecap.track.visual_hull.floor_height`). The rotation is the smallest one taking up to
 +Z, so the horizontal axes move as little as possible; the horizontal origin stays where it was.
 """
@@ -14,17 +14,21 @@ from pathlib import Path
 import numpy as np
 
 from scapecap.errors import InputError
-from scapecap.geometry.world import AXES, angle_deg, cameras_up, rotation_between, transform_cameras
+from scapecap.geometry.world import AXES, angle_deg, rotation_between, transform_cameras, upright_up
 
 #: Frames of the take (spread evenly over it) whose hulls give the floor.
 FLOOR_FRAMES = 5
 
 
 def up_direction(cameras, up: str) -> np.ndarray:
-    """(3,) unit up direction of the calibration's world: 'auto' (from the cameras) or a signed
-    axis name ('+y', '-z', ...)."""
+    """(3,) unit up direction of the calibration's world: 'auto' (from a rig of upright cameras,
+    :func:`scapecap.geometry.world.upright_up`) or a signed axis name ('+y', '-z', ...)."""
     if up == "auto":
-        return cameras_up(cameras)
+        found = upright_up(cameras)
+        if found is None:
+            raise InputError("--up auto: the cameras are not a rig of upright cameras (some on their side, or "
+                             "only one), so their orientations do not tell up; name it, e.g. --up +y")
+        return found
     if up not in AXES:
         raise InputError(f"--up: expected auto or one of {', '.join(AXES)}; got {up!r}")
     return np.asarray(AXES[up], dtype=np.float64)

@@ -24,6 +24,10 @@ import numpy as np
 #: nearly parallel, and up is their mean image-up made orthogonal to them). A fan of cameras
 #: 40 degrees wide gives about 0.25; a degree of roll in parallel cameras about 0.02.
 SPREAD_MIN = 0.1
+#: Largest ratio of the smallest to the middle singular value of the stacked x axes for a rig
+#: to count as upright cameras (:func:`upright_up`); a few degrees of roll give about 0.05, a
+#: ring of cameras on their side 1.
+UPRIGHT_RESIDUAL_MAX = 0.15
 #: Largest angle (degrees) between the cameras' up and +Z for a calibration to count as z-up.
 Z_UP_MAX_DEG = 30.0
 
@@ -54,6 +58,24 @@ def cameras_up(cameras) -> np.ndarray:
     if float(np.sum(image_up @ up)) < 0:
         up = -up
     return up
+
+
+def upright_up(cameras) -> np.ndarray | None:
+    """The up direction where the rig is confidently one of upright cameras, else None.
+
+    Confident: the cameras' x axes spread over two directions (:data:`SPREAD_MIN`) and a third
+    direction is clearly orthogonal to all of them (smallest singular value at most
+    :data:`UPRIGHT_RESIDUAL_MAX` of the middle one; rolls of a few degrees). A rig of cameras on
+    their side (portrait), a mix of both, or a single camera gives None: their rotations alone do
+    not say which way is up. Returns (3,) unit, world frame, signed as :func:`cameras_up`.
+    """
+    rot = np.array([np.asarray(c.R, dtype=np.float64) for c in cameras])
+    if len(rot) < 2:
+        return None
+    s = np.linalg.svd(rot[:, 0], compute_uv=False)
+    if s[1] < SPREAD_MIN * s[0] or s[2] > UPRIGHT_RESIDUAL_MAX * s[1]:
+        return None
+    return cameras_up(cameras)
 
 
 def angle_deg(a, b) -> float:

@@ -80,13 +80,16 @@ class Take:
 
     def require_z_up(self) -> None:
         """Raise InputError when the calibration's world is not scapecap's (DESIGN.md): +Z up
-        (:func:`scapecap.geometry.world.cameras_up` within ``Z_UP_MAX_DEG``) and no camera more
-        than :data:`CAMERA_BELOW_FLOOR_M` below the floor z = 0. The message names the command
-        that writes a calibration in that world."""
-        from scapecap.geometry.world import Z_UP_MAX_DEG, angle_deg, cameras_up, nearest_axis
+        and no camera more than :data:`CAMERA_BELOW_FLOOR_M` below the floor z = 0. The message
+        names the command that writes a calibration in that world.
 
-        up = cameras_up(self.cameras)
-        deg = angle_deg(up, (0.0, 0.0, 1.0))
+        Up is judged only where the rig is confidently one of upright cameras
+        (:func:`scapecap.geometry.world.upright_up`: more than ``Z_UP_MAX_DEG`` from +Z is
+        refused); cameras on their side, a mix, or one camera are let through on up."""
+        from scapecap.geometry.world import Z_UP_MAX_DEG, angle_deg, nearest_axis, upright_up
+
+        up = upright_up(self.cameras)
+        deg = 0.0 if up is None else angle_deg(up, (0.0, 0.0, 1.0))
         low = min(self.cameras, key=lambda c: c.center[2])
         if deg <= Z_UP_MAX_DEG and low.center[2] >= -CAMERA_BELOW_FLOOR_M:
             return

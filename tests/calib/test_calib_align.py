@@ -125,3 +125,15 @@ def test_a_z_up_world_with_the_floor_elsewhere_is_refused_then_converted(tmp_pat
     for a, b in zip(read_calibration(take / "calibration.yaml"), cams):
         np.testing.assert_allclose(a.R, b.R, atol=1e-9)
         assert abs(a.center[2] - (b.center[2] - bottom)) < 0.025
+
+
+def test_cameras_on_their_side_pass_the_check_and_need_up_named(tmp_path, scene):
+    cams, masks, _ = scene
+    roll = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # each camera turned 90 deg about its axis
+    side = [c.replace(R=roll @ c.R) for c in cams]  # (the sizes stay: only the check is exercised)
+    take = make_take(tmp_path / "take", side, masks, "calibration.yaml")
+    r = _run("fit", take)
+    assert r.exit_code == 2 and "not +Z up" not in r.output and "track" in r.output  # past the check
+    r = _run("convert-calibration", take / "calibration.yaml", tmp_path / "z.yaml", "--up", "auto")
+    assert r.exit_code == 2 and "--up auto" in r.output and "name it" in r.output
+    assert not (tmp_path / "z.yaml").exists()

@@ -73,3 +73,21 @@ def test_rotation_between_any_pair():
 def test_convergence_point_is_where_the_rig_looks():
     np.testing.assert_allclose(convergence_point(ring_cameras(4, target=(0.2, -0.1, 0.9))), [0.2, -0.1, 0.9],
                                atol=1e-9)
+
+
+def test_upright_up_only_where_the_rig_says_so():
+    from scapecap.geometry.world import upright_up
+
+    ring = pitched_rig(20)
+    assert angle_deg(upright_up(ring), (0, 0, 1)) < 1e-6
+    assert nearest_axis(upright_up(transform_cameras(ring, Y_UP, SHIFT))) == "+y"
+    roll = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # 90 degrees about the optical axis
+    for pitch in (0, 10, 20, 60):  # on their side, whatever the pitch: up is not judged
+        portrait = [c.replace(R=roll @ c.R, size_wh=(480, 640)) for c in pitched_rig(pitch)]
+        assert upright_up(portrait) is None, pitch
+    assert upright_up(portrait[:2] + ring[2:]) is None  # a mix
+    assert upright_up(ring[:1]) is None
+    rng = np.random.default_rng(2)  # a few degrees of roll still count as upright
+    rolls = rng.normal(0.0, np.radians(3.0), len(ring))  # about each optical axis
+    rolled = [c.replace(R=rotation_between((1, 0, 0), (np.cos(a), np.sin(a), 0)) @ c.R) for c, a in zip(ring, rolls)]
+    assert angle_deg(upright_up(rolled), (0, 0, 1)) < 5
