@@ -12,7 +12,9 @@ singular vector of the stacked x axes with the smallest singular value. That hol
 cameras' pitch. When the x axes do not span the horizontal plane (all cameras parallel, or one
 camera) the mean of the cameras' image-up directions, made orthogonal to the x axes, is used
 instead (then a camera's pitch reads as a tilt of the world). The sign is the one that points
-image-up in the cameras on the whole.
+image-up in the cameras on the whole. :func:`upright_up` gives that direction only where the
+rig is clearly one of upright cameras (the check of :meth:`scapecap.io.take.Take.require_z_up`
+and ``--up auto`` use it).
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ import numpy as np
 #: 40 degrees wide gives about 0.25; a degree of roll in parallel cameras about 0.02.
 SPREAD_MIN = 0.1
 #: Largest ratio of the smallest to the middle singular value of the stacked x axes for a rig
-#: to count as upright cameras (:func:`upright_up`); a few degrees of roll give about 0.05, a
-#: ring of cameras on their side 1.
+#: to count as upright cameras (:func:`upright_up`). A ring of 4 with random rolls of 3 degrees
+#: rms gave 0.048 (median of 20 draws, at most 0.108), 5 degrees 0.081 (at most 0.181); a ring
+#: of cameras on their side 1.
 UPRIGHT_RESIDUAL_MAX = 0.15
 #: Largest angle (degrees) between the cameras' up and +Z for a calibration to count as z-up.
 Z_UP_MAX_DEG = 30.0
