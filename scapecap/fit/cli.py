@@ -77,10 +77,12 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
         bar.update(1)
         if err is not None:
             tqdm.write(f"frame {frame}: failed: {err}")
-        elif rec is not None and rec.get("missing_masks"):
+        elif rec is not None and (rec.get("missing_masks") or rec.get("empty_masks")):
             n = len(rec.get("cameras", []))
-            miss = rec["missing_masks"]
-            tqdm.write(f"frame {frame}: warning: no mask for {', '.join(miss)}; fitted on {n - len(miss)} of {n} views")
+            miss, empty = rec.get("missing_masks", []), rec.get("empty_masks", [])
+            said = ([f"no mask for {', '.join(miss)}"] if miss else []) + (
+                [f"empty mask for {', '.join(empty)} (no subject found there)"] if empty else [])
+            tqdm.write(f"frame {frame}: warning: {'; '.join(said)}; fitted on {n - len(miss) - len(empty)} of {n} views")
 
     def on_todo(n):
         bar.total = n  # shown from the first frame on (the bar's delay)

@@ -95,14 +95,23 @@ class FrameFitter:
                 lk.set_masks(masks)
         return self._liks
 
+    def read_masks(self, frame):
+        """A frame's masks for the likelihood: camera-first, None for a missing mask *and* for an
+        empty one (as the tracker does, :func:`scapecap.track.tracker.usable_views`). An empty
+        mask is a failed segmentation or a subject out of that view; kept, it pulls the body out
+        of the camera (one take-A frame with one camera's mask blanked fitted 175 mm off the true
+        surface). Returns (masks, names of the empty ones)."""
+        masks = self.take.read_masks(frame, self.masks_dir)
+        empty = [n for n, m in zip(self.take.camera_names, masks) if m is not None and not np.any(m)]
+        return [None if (m is not None and not np.any(m)) else m for m in masks], empty
+
     def fit(self, frame, init, config: FitConfig, seed: int, out_dir, beta=None, progress=None, write=True):
         """Fit one frame and (``write``) save its JSON, PLY and overlay. Returns the record."""
-        masks = self.take.read_masks(frame, self.masks_dir)
-        have = [m for m in masks if m is not None]
-        if not have:
+        masks, empty = self.read_masks(frame)
+        if not any(m is not None for m in masks):
+            if empty:
+                raise InputError(f"frame {frame}: every mask is empty (no subject in view)")
             raise InputError(f"frame {frame}: no masks (run subtract-background first)")
-        if not any(np.any(m) for m in have):
-            raise InputError(f"frame {frame}: every mask is empty (no subject in view)")
         liks = self.likelihoods(masks, config)
         pose = np.asarray(init["pose"], dtype=np.float64)
         trans = np.asarray(init.get("translation", np.zeros(3)), dtype=np.float64)
@@ -113,9 +122,11 @@ class FrameFitter:
         rec = res.record
         rec["seed"] = int(seed)
         rec["cameras"] = self.take.camera_names
-        missing = [n for n, m in zip(self.take.camera_names, masks) if m is None]
+        missing = [n for n, m in zip(self.take.camera_names, masks) if m is None and n not in empty]
         if missing:  # fitted on the other views; said in the record and by the CLI
             rec["missing_masks"] = missing
+        if empty:
+            rec["empty_masks"] = empty
         if write:
             self.write(frame, rec, res.vertices, out_dir)
         return rec
@@ -198,8 +209,8 @@ def shared_shape(fitter: FrameFitter, records: dict, config: FitConfig, budget: 
     betas = np.array([records[f]["betas"] for f in frames])
     poses = np.array([records[f]["pose"] for f in frames])
     trans = np.array([records[f]["translation"] for f in frames])
-    base = fitter.likelihoods(fitter.take.read_masks(frames[0], fitter.masks_dir), config)[-1]
-    liks = [Likelihood(fitter.take.cameras, fitter.take.read_masks(f, fitter.masks_dir), model.faces, 1.0,
+    base = fitter.likelihoods(fitter.read_masks(frames[0])[0], config)[-1]
+    liks = [Likelihood(fitter.take.cameras, fitter.read_masks(f)[0], model.faces, 1.0,
                        a=base.a, renderer=base.renderer) for f in frames]
 
     def cost(bs):

@@ -82,6 +82,23 @@ def test_a_frame_missing_one_mask_is_fitted_on_the_other_views_and_says_so(tmp_p
     assert "missing_masks" not in recs[0] and recs[1]["missing_masks"] == [cam]
 
 
+def test_an_empty_mask_in_one_view_is_left_out_and_said(tmp_path):
+    """A failed segmentation (one camera's mask empty) must not pull the body out of that view."""
+    from scapecap.io.calibration import read_calibration
+    from scapecap.io.files import read_mask, write_image
+
+    take = make_toy_take(tmp_path / "t", n_frames=2)
+    cam = read_calibration(take / "calibration.yaml")[0].name
+    path = take / "masks" / cam / "000001.png"
+    write_image(path, np.zeros(read_mask(path).shape, np.uint8))
+    r = invoke(take)
+    assert r.exit_code == 0, r.output
+    assert f"frame 000001: warning: empty mask for {cam} (no subject found there); fitted on 2 of 3 views" in r.output
+    recs = [json.loads((take / "out" / "fit" / f"{f}.json").read_text()) for f in ("000000", "000001")]
+    assert "empty_masks" not in recs[0] and recs[1]["empty_masks"] == [cam] and "missing_masks" not in recs[1]
+    assert recs[1]["precision"] > 0.9 and recs[1]["recall"] > 0.9, recs[1]  # on the views with a subject
+
+
 def test_missing_track_is_an_input_error(tmp_path):
     take = make_toy_take(tmp_path / "t", n_frames=1)
     (take / "track" / "cylinders.json").unlink()
