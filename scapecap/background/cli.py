@@ -60,9 +60,9 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
     from tqdm import tqdm
 
     if jobs == 0:
-        from scapecap.cpus import available_cpus
+        from scapecap.cpus import default_jobs
 
-        jobs = available_cpus()
+        jobs = default_jobs()
     take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)
     if halo_px is None:
         halo_px = 2 if lossy_input(take) else 0

@@ -192,13 +192,13 @@ class TrackCost:
                  prior_weight: float = PRIOR_WEIGHT, backend: str = "auto", undistort: bool = True):
         self.body = body
         self.cameras = list(cameras)
-        self.scale = camera_scales(scale, len(self.cameras))  # per camera
+        self.scales = camera_scales(scale, len(self.cameras))  # per camera
         self.a = float(a)
         self.edge_weight = float(edge_weight)
         self.penetration_weight = float(penetration_weight)
         self.prior_weight = float(prior_weight)
         self.undistort = undistort
-        self.renderer = SilhouetteRenderer(self.cameras, body.faces, scale=self.scale, backend=backend)
+        self.renderer = SilhouetteRenderer(self.cameras, body.faces, scale=self.scales, backend=backend)
         self.pairs, self.d0 = penetration_pairs(body)
         self.observed = None
         self.edges = None
@@ -218,7 +218,7 @@ class TrackCost:
 
     def set_frame(self, masks, frames=None) -> None:
         """Masks (C entries, (H, W) bool or None) and optional BGR frames (C entries or None) of a frame."""
-        self.observed = ObservedSilhouettes(masks, self.cameras, self.scale, self.undistort,
+        self.observed = ObservedSilhouettes(masks, self.cameras, self.scales, self.undistort,
                                             hypothesis_mask=HYPOTHESIS_MASK)
         obs = self.observed
         fracs = [obs.counts[i] / (obs.cameras[i].width * obs.cameras[i].height) / obs.diagonals[i] for i in obs.views]

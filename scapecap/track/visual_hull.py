@@ -127,6 +127,12 @@ def _grid(lower, upper, voxel):
     return pts, shape
 
 
+def mask_distance_maps(masks) -> list:
+    """Per camera the distance (pixels) to the mask's foreground, (H, W) float32 (3x3 chamfer),
+    or None for a missing or empty mask: what :func:`carve_points` reads."""
+    return _distance_maps([m if (m is not None and np.any(m)) else None for m in masks])
+
+
 def _distance_maps(masks):
     out = []
     for m in masks:
@@ -166,7 +172,7 @@ def carve_points(points: np.ndarray, cameras: list[Camera], distance_maps, radiu
 
 
 def carve(cameras: list[Camera], masks, volume=None, coarse: float = COARSE_VOXEL_M,
-          fine: float = FINE_VOXEL_M, min_views: int = 2) -> VisualHull:
+          fine: float = FINE_VOXEL_M, min_views: int = 2, distance_maps=None) -> VisualHull:
     """Visual hull of one frame's masks.
 
     Parameters
@@ -179,6 +185,8 @@ def carve(cameras: list[Camera], masks, volume=None, coarse: float = COARSE_VOXE
         Voxel sides of the two passes, meters.
     min_views : int
         A voxel must be seen by at least this many cameras with masks (capped at their number).
+    distance_maps : list of C (H, W) float32 or None, optional
+        The masks' :func:`mask_distance_maps`, when the caller has them already.
 
     Returns
     -------
@@ -193,7 +201,7 @@ def carve(cameras: list[Camera], masks, volume=None, coarse: float = COARSE_VOXE
     views = sum(m is not None and bool(np.any(m)) for m in masks)
     min_views = max(1, min(min_views, views))
     lower, upper = default_volume(cameras) if volume is None else (np.asarray(volume[0], float), np.asarray(volume[1], float))
-    dmaps = _distance_maps([m if (m is not None and np.any(m)) else None for m in masks])
+    dmaps = mask_distance_maps(masks) if distance_maps is None else distance_maps
     if views == 0:
         return VisualHull(np.zeros((0, 3)), fine, 0)
     pts, shape = _grid(lower, upper, coarse)
@@ -262,7 +270,8 @@ def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, h
     volume = (centre - span, centre + span)
     soles = []
     for masks in frames_masks:
-        hull = carve(cameras, masks, volume)
+        dmaps = mask_distance_maps(masks)
+        hull = carve(cameras, masks, volume, distance_maps=dmaps)
         if hull.empty or hull.height - hull.bottom < min_height:
             continue
         # the lowest 2.5 cm voxel only brackets the soles: carve a 1 cm slab around it
@@ -270,7 +279,6 @@ def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, h
         lo = np.append(low[:, :2].min(axis=0) - hull.voxel, hull.bottom - 2.0 * hull.voxel)
         hi = np.append(low[:, :2].max(axis=0) + hull.voxel, hull.bottom + 2.0 * hull.voxel)
         pts, _ = _grid(lo, hi, FLOOR_VOXEL_M)
-        dmaps = _distance_maps([m if (m is not None and np.any(m)) else None for m in masks])
         keep = carve_points(pts, cameras, dmaps, 0.5 * FLOOR_VOXEL_M, min(2, hull.views))
         if not keep.any():
             continue
