@@ -36,7 +36,7 @@ export: $(EXPORTS)
 	$(SCAPECAP) subtract-background $* --jobs $(JOBS_PER_TAKE) --force
 
 %/track/cylinders.json: %/masks/summary.json
-	$(SCAPECAP) track-cylinders $* --seed $(SEED) --force
+	$(SCAPECAP) track-cylinders $* --seed $(SEED) --jobs $(JOBS_PER_TAKE) --force
 
 %/out/summary.json: %/track/cylinders.json
 	$(SCAPECAP) fit $* --views $(VIEWS) --evaluations $(EVALUATIONS) --seed $(SEED) --jobs $(JOBS_PER_TAKE) --force $(FIT_FLAGS)

@@ -13,18 +13,24 @@ import time
 
 import numpy as np
 
+from scapecap.cpus import default_jobs
 from scapecap.track.model import CylinderBody
+from scapecap.track.parallel import WORKER_BYTES, InitPool
 from scapecap.track.synthetic import render_masks, ring_cameras, walking_states
 from scapecap.track.tracker import Tracker, TrackSettings, track_frames
 
 
-def bench_tracking(frames: int = 4, seed: int = 0, settings: TrackSettings = TrackSettings()) -> dict:
-    """Track a synthetic 4-view walk; timings (s), evaluations and mean joint error (m)."""
+def bench_tracking(frames: int = 4, seed: int = 0, settings: TrackSettings = TrackSettings(), jobs: int = 1) -> dict:
+    """Track a synthetic 4-view walk; timings (s), evaluations, mean joint error (m) and the first
+    frame's state. ``jobs`` > 1: the initialization's searches in that many worker processes
+    (:class:`scapecap.track.parallel.InitPool`; their start-up is in the first frame's time)."""
     body = CylinderBody.default()
     cams = ring_cameras(4, (640, 480))
     truth = walking_states(body, frames)
     masks = render_masks(body, cams, truth)
     tracker = Tracker(cams, settings, body=body, undistort=False)
+    if jobs > 1:
+        InitPool(tracker, jobs)
     try:
         t0 = time.perf_counter()
         results = list(track_frames(tracker, [(f"{k:06d}", list(masks[k]), None) for k in range(frames)], seed=seed))
@@ -43,6 +49,7 @@ def bench_tracking(frames: int = 4, seed: int = 0, settings: TrackSettings = Tra
         "evals_per_s": evals / secs if secs > 0 else float("nan"),
         "joint_error_m": float(np.mean(errs)),
         "total_s": total,
+        "first_state": results[0].state,
     }
 
 
@@ -51,6 +58,17 @@ def bench() -> list[dict]:
     r = bench_tracking()
     cores = os.cpu_count()
     pre = f"track-cylinders 4 views 640x480 (scale 0.25, {TrackSettings.particles}x{TrackSettings.layers}, {cores} cores)"
+    jobs = default_jobs(WORKER_BYTES)
+    par = []
+    if jobs > 1:  # the first frame again, its searches side by side (the CLI's default --jobs)
+        p = bench_tracking(frames=1, jobs=jobs)
+        same = bool(np.array_equal(p["first_state"], r["first_state"]))
+        par = [{"name": f"{pre}: first frame with --jobs {jobs} (worker start-up included)", "value": p["init_s"],
+                "unit": "s", "target": ""},
+               {"name": f"{pre}: first frame, --jobs {jobs} time over --jobs 1 (the runs above, back to back)",
+                "value": round(p["init_s"] / r["init_s"], 2), "unit": "x", "target": ""},
+               {"name": f"{pre}: first frame with --jobs {jobs}: the same state as --jobs 1",
+                "value": "yes" if same else "no", "unit": "", "target": ""}]
     return [
         {"name": f"{pre}: seconds per tracked frame", "value": r["frame_s"], "unit": "s", "target": "<= 5"},
         {"name": f"{pre}: first frame (automatic initialization)", "value": r["init_s"], "unit": "s", "target": ""},
@@ -58,4 +76,4 @@ def bench() -> list[dict]:
         {"name": f"{pre}: cost evaluations per second", "value": r["evals_per_s"], "unit": "hyp/s", "target": ""},
         {"name": f"{pre}: mean joint error (cylinder body on its own silhouettes)",
          "value": 1000 * r["joint_error_m"], "unit": "mm", "target": "<= 60"},
-    ]
+    ] + par

@@ -29,16 +29,22 @@ from scapecap.track.tracker import TrackSettings
               help="Mask folder (default TAKE/masks).")
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=str), default=None,
               help="Output folder (default TAKE/track).")
+@click.option("--jobs", type=click.IntRange(min=0), default=0,
+              help="Processes for the searches of an initialization (the first frame, a lost track), which "
+                   "run side by side; the track is the same for any number (default 0: one per CPU this "
+                   "process may use).")
 @click.option("--no-overlays", is_flag=True, help="Do not write overlays and the contact sheet.")
 @click.option("--force", is_flag=True, help="Re-track frames already in cylinders.json.")
 def command(take, views, cameras, frames, particles, layers, seed, init_pose, scale, masks_dir, out_dir,
-            no_overlays, force):
+            jobs, no_overlays, force):
     """Track a cylinder body through TAKE's masks (annealed particle filter).
 
     Writes TAKE/track/cylinders.json (pose, translation, joint centres, cost, silhouette precision
     and recall per frame), overlays/<frame>.jpg and contact_sheet.jpg. The first frame is
     initialized automatically from the visual hull of the masks (or from --init).
     """
+    from scapecap.cpus import default_jobs
+    from scapecap.track.parallel import WORKER_BYTES
     from scapecap.track.run import track_take
 
     settings = TrackSettings(particles=particles, layers=layers, scale=scale, init_particles=2 * particles,
@@ -60,7 +66,8 @@ def command(take, views, cameras, frames, particles, layers, seed, init_pose, sc
     try:
         summary = track_take(take, out_dir, settings, seed=seed, frames=frames, views=views, cameras=cameras,
                              init_pose=init_pose, force=force, masks_dir=masks_dir, overlays=not no_overlays,
-                             progress=progress, warn=warn, start=start)
+                             progress=progress, warn=warn, start=start,
+                             jobs=jobs if jobs > 0 else default_jobs(WORKER_BYTES))
     finally:
         if bar is not None:
             bar.close()

@@ -201,6 +201,7 @@ class TrackCost:
         self.renderer = SilhouetteRenderer(self.cameras, body.faces, scale=self.scales, backend=backend)
         self.pairs, self.d0 = penetration_pairs(body)
         self.observed = None
+        self.frame_inputs = None  # (masks, frames) of set_frame, for searches in other processes
         self.edges = None
         self.ref = 1.0
         self.evaluations = 0
@@ -218,6 +219,7 @@ class TrackCost:
 
     def set_frame(self, masks, frames=None) -> None:
         """Masks (C entries, (H, W) bool or None) and optional BGR frames (C entries or None) of a frame."""
+        self.frame_inputs = (masks, frames)
         self.observed = ObservedSilhouettes(masks, self.cameras, self.scales, self.undistort,
                                             hypothesis_mask=HYPOTHESIS_MASK)
         obs = self.observed

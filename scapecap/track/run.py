@@ -24,6 +24,7 @@ from scapecap.render.cost import ObservedSilhouettes
 from scapecap.render.silhouette import SilhouetteRenderer
 from scapecap.track import output
 from scapecap.track.model import N_POSE
+from scapecap.track.parallel import InitPool
 from scapecap.track.tracker import FrameResult, Tracker, TrackSettings, track_frames
 
 CYLINDERS_JSON = "cylinders.json"
@@ -98,7 +99,8 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
                views: int | None = None, cameras: str | None = None, init_pose=None, force: bool = False,
                masks_dir=None, overlays: bool = True, backend: str = "auto",
                progress: Callable[[FrameResult], None] | None = None,
-               warn: Callable[[str], None] | None = None, start: Callable[[int], None] | None = None) -> dict:
+               warn: Callable[[str], None] | None = None, start: Callable[[int], None] | None = None,
+               jobs: int = 1) -> dict:
     """Track the cylinder body through a take and write the outputs (module docstring).
 
     Parameters
@@ -110,6 +112,8 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     overlays : write overlays and the contact sheet.
     progress : called with each FrameResult; warn : called with each warning line;
     start : called with the number of frames to track.
+    jobs : processes for the searches of an initialization (:mod:`scapecap.track.parallel`; 1:
+        this process alone). The track is the same for any number.
 
     Returns
     -------
@@ -138,6 +142,9 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     done = {r["frame"]: r for r in existing.get("frames", [])} if existing else {}
 
     tracker = Tracker(take.cameras, settings, backend=backend)
+    searches = max(1, settings.init_restarts) + (1 if settings.init_extremities else 0)
+    if min(int(jobs), searches) > 1:
+        InitPool(tracker, min(int(jobs), searches))
     records = []
     report = SilhouetteRenderer(take.cameras, tracker.body.faces, scale=1.0, backend=backend)
     t0 = time.perf_counter()

@@ -24,12 +24,14 @@ Per frame (after :func:`usable_views` has dropped missing or empty masks):
    the other draws alone, so where the old search was right nothing changes: the bench's and
    the example's walks track and fit to the same numbers. It costs a local search a restart,
    and the twin and probes more where it wins: 63,347 evaluations an initialization on the
-   bench's walk, 79,577 on that one, against 55,232 without). Last, after the restarts, on a
-   stream of its own (``init_extremities``), :meth:`Tracker.reach_extremities`: the neutral pose
+   bench's walk, 79,577 on that one, against 55,232 without). Also, on a stream of its own
+   (``init_extremities``), :meth:`Tracker.reach_extremities`: the neutral pose
    with each limb bent towards the hull's extremities (:mod:`scapecap.track.extremities`), and a
    search from the best of those; the lower cost wins (on the first frame of a take of distinct
    poses, a running stride with the arms out, the joints came 0.08 m from the truth's against
-   0.37 m, at the cost weights then, :data:`scapecap.track.cost.PRIOR_WEIGHT`);
+   0.37 m, at the cost weights then, :data:`scapecap.track.cost.PRIOR_WEIGHT`). The restarts
+   and the branch are independent: with ``track-cylinders --jobs`` they run side by side in
+   worker processes (:mod:`scapecap.track.parallel`), to the same result;
 3. otherwise *track* -- predict the state from the previous one (translation moved by the hull
    centroid's motion) and run one annealed search (``layers`` layers of ``particles``, partitioned
    into root/torso, each leg, arms and head, then all; the first particle set also holds
@@ -85,6 +87,9 @@ ARM_HEAD_DOFS = [i for i, n in enumerate(sk.POSE_NAMES) if n.split("_")[1] in ("
 LIMBS = {f"{side}_{kind}": sk.limb_dofs(side, kind) for side in ("l", "r") for kind in ("arm", "leg")}
 #: Pose of a limb in the limb-reset hypotheses: the prior's neutral pose (arms hanging).
 LIMB_NEUTRAL = neutral_pose()
+#: The kinds of an initialization's independent searches (:meth:`Tracker.initial_search`).
+INIT_RESTART = "restart"
+INIT_EXTREMITIES = "extremities"
 
 
 def limb_hypotheses(state: np.ndarray) -> np.ndarray:
@@ -140,8 +145,10 @@ class TrackSettings:
         independent initializations are run (the lowest cost wins). 3: on a synthesized walk
         (``synth --seed 41``) 2 restarts put the heading 1.49 rad off at seed 0 (first-frame
         cost 0.416, right at seeds 1 and 2: 0.33-0.36), and the fit from that track missed the
-        body (39 mm surface distance); a third restart found it (0.338, 0.19 rad off). The
-        restarts draw in turn from one generator, so the first two are those of 2 restarts.
+        body (39 mm surface distance); a third restart found it (0.338, 0.19 rad off). Each
+        restart draws from a stream of its own (:meth:`Tracker.initialize`), so the first two
+        are those of 2 restarts; they run side by side with ``track-cylinders --jobs``
+        (:mod:`scapecap.track.parallel`).
     noise : diffusion sigma at layer 0 as a fraction of each angle's range (capped at ``max_sigma``).
     init_noise : the same for initializations.
     translation_sigma_m : diffusion sigma of T at layer 0 (frame to frame), meters.
@@ -261,6 +268,10 @@ class Tracker:
         self.body = self.base_body
         self.body_scale = 1.0
         self.body_width = 1.0
+        self.backend, self.undistort = backend, undistort
+        #: Where an initialization's searches run side by side (:class:`scapecap.track.parallel.InitPool`);
+        #: None: one after the other in this process.
+        self.init_pool = None
         scale = settings.scale
         if scale is None:  # each camera on its own: a mixed rig's small cameras are not scaled twice
             scale = width_scales(self.cameras, WORK_WIDTH_PX)
@@ -371,22 +382,29 @@ class Tracker:
         return fan
 
     def initialize(self, hull, rng, start_pose=None):
-        """Broad search from the visual hull (module docstring, step 2), ``init_restarts`` times
-        from independent draws; the lowest cost wins. Returns (state, cost, evaluations)."""
+        """Broad search from the visual hull (module docstring, step 2): ``init_restarts``
+        independent initializations and the extremity branch, each on a stream of its own
+        (``rng.spawn``: the branch's is the first, restart k's the (k+1)-th, so the first two
+        restarts are those of ``init_restarts=2`` and the restarts are the same with the branch
+        off), side by side in :attr:`init_pool`'s processes where there is one, else one after
+        the other: the same seed gives the same result either way. The lowest cost wins (the
+        earlier search on a tie). Returns (state, cost, evaluations)."""
         s = self.settings
         fit_size = s.scale_to_subject and not self.sized and not hull.empty
         if fit_size:
             self.set_body_scale(float(np.clip(hull.height / self.base_body.height, 0.8, 1.25)))
-        best, evals = None, 0
-        for _ in range(max(1, s.init_restarts)):
-            st, cst, ev = self._initialize_once(hull, rng, start_pose)
-            evals += ev
-            if best is None or cst < best[1]:
-                best = (st, cst)
+        n = max(1, s.init_restarts)
+        streams = rng.spawn(n + 1)
+        tasks = [(INIT_RESTART, streams[1 + k], start_pose) for k in range(n)]
         if s.init_extremities:
-            st, cst, ev = self.reach_extremities(hull, rng.spawn(1)[0])
+            tasks.append((INIT_EXTREMITIES, streams[0], None))
+        pool = self.init_pool if len(tasks) > 1 else None
+        results = pool.run(self, hull, tasks) if pool is not None else [
+            self.initial_search(kind, hull, r, pose) for kind, r, pose in tasks]
+        best, evals = None, 0
+        for st, cst, ev in results:
             evals += ev
-            if cst < best[1]:
+            if st is not None and (best is None or cst < best[1]):
                 best = (st, cst)
         if fit_size:
             self.sized = True
@@ -394,6 +412,16 @@ class Tracker:
             evals += len(SIZE_GRID) * len(WIDTH_GRID)
             best = (best[0], cst)
         return best[0], best[1], evals
+
+    def initial_search(self, kind: str, hull, rng, start_pose=None):
+        """One of an initialization's independent searches on this frame (``set_frame`` done):
+        :data:`INIT_RESTART` (:meth:`_initialize_once`) or :data:`INIT_EXTREMITIES`
+        (:meth:`reach_extremities`). Returns (state or None, cost, evaluations)."""
+        if kind == INIT_RESTART:
+            return self._initialize_once(hull, rng, start_pose)
+        if kind == INIT_EXTREMITIES:
+            return self.reach_extremities(hull, rng)
+        raise ValueError(f"unknown initialization search {kind!r}")
 
     def _initialize_once(self, hull, rng, start_pose=None):
         s = self.settings
@@ -598,6 +626,9 @@ class Tracker:
         self.recent_costs = list(recent_costs)[-self.settings.history:]
 
     def release(self) -> None:
+        """Free the renderer and stop :attr:`init_pool`'s workers."""
+        if self.init_pool is not None:
+            self.init_pool.close()
         self.cost.release()
 
 

@@ -171,11 +171,11 @@ def test_limb_swaps_only_lower_the_initialization_cost(setup):
 
 
 def test_a_third_restart_only_lowers_the_initialization_cost(setup):
-    """Restarts draw in turn from one generator: 3 restarts run the 2 of init_restarts=2 and one
-    more, so the lowest cost can only fall, for at least one more restart's searches."""
+    """Restart k draws from stream k + 1 of the frame's generator: 3 restarts run the 2 of
+    init_restarts=2 and one more, so the lowest cost can only fall, for at least one more
+    restart's searches."""
     from dataclasses import replace
 
-    # (the extremity branch spawns its stream after the restarts: a third restart moves it)
     quick = replace(FAST, init_particles=100, init_layers=6, heading_probes=(), init_extremities=False)
     (s2, c2, e2), (s3, c3, e3) = [_initialize(setup, replace(quick, init_restarts=r), 5) for r in (2, 3)]
     assert c3 <= c2
@@ -231,3 +231,67 @@ def test_each_camera_is_scaled_to_the_working_width_on_its_own(setup):
     fixed = Tracker(mixed, TrackSettings(scale=0.25), body=body, undistort=False)
     assert fixed.work_scale == (0.25,) * 4
     fixed.release()
+
+
+def test_an_initialization_in_worker_processes_is_the_one_in_this_process(setup):
+    """The restarts and the extremity branch run side by side in an InitPool's processes and
+    give the same state, cost and evaluations to the bit as one after the other here; a
+    re-initialization (a second frame forced to lose the track) goes through the pool too."""
+    from dataclasses import replace
+
+    from scapecap.track.parallel import InitPool
+
+    body, cams, truth, masks = setup
+    quick = replace(FAST, init_particles=60, init_layers=4, init_restarts=2, heading_probes=(), jump_factor=0.0,
+                    lost_floor=0.0)
+    runs = []
+    for jobs in (1, 2):
+        tr = Tracker(cams, quick, body=body, undistort=False)
+        if jobs > 1:
+            InitPool(tr, jobs)
+        try:
+            runs.append(list(track_frames(tr, [(f"{k:06d}", list(masks[k]), None) for k in range(2)], seed=4)))
+        finally:
+            tr.release()
+        assert tr.init_pool is None or tr.init_pool._executor is None  # released with the tracker
+    (a0, a1), (b0, b1) = runs
+    assert a1.reinitialized and b1.reinitialized
+    for a, b in ((a0, b0), (a1, b1)):
+        np.testing.assert_array_equal(a.state, b.state)
+        assert (a.cost, a.evaluations) == (b.cost, b.evaluations)
+
+
+def test_an_initialization_whose_workers_died_runs_here_with_a_warning(setup):
+    """Workers killed between two initializations: one RuntimeWarning, and the searches run in
+    this process to the same result as without a pool."""
+    import os
+    import signal
+    from dataclasses import replace
+
+    from scapecap.track.parallel import InitPool
+    from scapecap.track.visual_hull import carve
+
+    body, cams, truth, masks = setup
+    quick = replace(FAST, init_particles=30, init_layers=2, init_restarts=2, headings=4, heading_probes=(),
+                    init_limb_swaps=False, init_extremities=False)
+    hull = carve(cams, list(masks[0]), fine=0.03)
+    results = []
+    for with_pool in (False, True):
+        tr = Tracker(cams, quick, body=body, undistort=False)
+        try:
+            tr.cost.set_frame(list(masks[0]))
+            if with_pool:
+                pool = InitPool(tr, 2)
+                tr.initialize(hull, np.random.default_rng(1))  # starts the workers
+                for p in list(pool._executor._processes.values()):
+                    os.kill(p.pid, signal.SIGKILL)
+                with pytest.warns(RuntimeWarning, match="worker processes failed"):
+                    results.append(tr.initialize(hull, np.random.default_rng(2)))
+                assert pool.broken
+            else:
+                results.append(tr.initialize(hull, np.random.default_rng(2)))
+        finally:
+            tr.release()
+    (s0, c0, e0), (s1, c1, e1) = results
+    np.testing.assert_array_equal(s0, s1)
+    assert (c0, e0) == (c1, e1)
