@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 #: BLAS threads the fit runs with, set before numpy loads: with the machine's default (2 on these
 #: machines) the same seed gave a different fit than with 1 (the demo's first frame: final cost
@@ -63,7 +64,7 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
     from tqdm import tqdm
 
     from scapecap.cpus import default_jobs
-    from scapecap.fit.run import WORKER_BYTES, fit_take, summary_table
+    from scapecap.fit.run import WORKER_BYTES, fit_take, poor_fits, summary_table
 
     jobs = jobs or default_jobs(WORKER_BYTES)
 
@@ -97,6 +98,11 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
         click.echo(f"skipped {len(res.skipped)} frame(s) already fitted (use --force to refit)")
     if res.records:
         click.echo(summary_table(res.summary))
+        out = Path(out_dir) if out_dir else Path(take) / "out"
+        for frame, p, r in poor_fits(res.records):
+            click.echo(f"frame {frame}: warning: the model matches the silhouettes poorly (precision {100 * p:.1f} %, "
+                       f"recall {100 * r:.1f} %): see {out / 'overlays' / (frame + '.jpg')}; another seed may find "
+                       f"a better pose (the same command with --frames {frame} --seed {seed + 1} --force)", err=True)
     if res.failed:
         names = ", ".join(sorted(res.failed))
         click.echo(f"error: {len(res.failed)} frame(s) failed: {names}", err=True)

@@ -23,7 +23,7 @@ import numpy as np
 from scapecap.errors import InputError
 from scapecap.fit.frame import FORMAT_VERSION, FitConfig, body_space, fit_frame, search_scale
 from scapecap.io.exporters import ply_bytes
-from scapecap.io.files import atomic_write_bytes, read_json, write_image, write_json
+from scapecap.io.files import atomic_write_bytes, natural_key, read_json, write_image, write_json
 
 
 def frame_rng(seed: int, frame: str) -> np.random.Generator:
@@ -260,6 +260,25 @@ def summary_table(summary: dict) -> str:
              f"Cylinder Model   {pct(m['cylinder_precision'])}    {pct(m['cylinder_recall'])}",
              f"SCAPE Model      {pct(m['scape_precision'])}    {pct(m['scape_recall'])}"]
     return "\n".join(lines)
+
+
+#: Silhouette precision or recall under which a frame's fit is pointed out (the issue's target
+#: for both): a limb the search left in the wrong place, or masks that miss the subject.
+POOR_FIT = 0.95
+
+
+def poor_fits(records: dict, floor: float | None = None) -> list[tuple[str, float, float]]:
+    """``(frame, precision, recall)`` of the records ``{frame: fit record}`` whose precision or
+    recall is below ``floor`` (default :data:`POOR_FIT`), in frame order (records without them
+    are skipped)."""
+    floor = POOR_FIT if floor is None else float(floor)
+    out = []
+    for frame in sorted(records, key=natural_key):
+        r = records[frame] or {}
+        p, q = r.get("precision"), r.get("recall")
+        if p is not None and q is not None and min(p, q) < floor:
+            out.append((frame, float(p), float(q)))
+    return out
 
 
 def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | None = None, cameras: str | None = None,

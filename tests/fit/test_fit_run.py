@@ -77,7 +77,7 @@ def test_a_frame_missing_one_mask_is_fitted_on_the_other_views_and_says_so(tmp_p
     r = invoke(take)
     assert r.exit_code == 0, r.output
     assert f"frame 000001: warning: no mask for {cam}; fitted on 2 of 3 views" in r.output
-    assert "000000: warning" not in r.output
+    assert "000000: warning: no mask" not in r.output  # (the toy fit may still be named a poor fit)
     recs = [json.loads((take / "out" / "fit" / f"{f}.json").read_text()) for f in ("000000", "000001")]
     assert "missing_masks" not in recs[0] and recs[1]["missing_masks"] == [cam]
 
@@ -205,3 +205,34 @@ def test_full_finish_polishes_on_the_full_mesh_at_its_own_budget(tmp_path):
     rec = json.loads((tmp_path / "p" / "fit" / "000000.json").read_text())
     last = sum(x["evaluations"] for x in rec["rounds"])
     assert 1 in {h[2] for h in rec["history"] if h[0] > last} and rec["polish"]["evaluations"] > 0.3 * 100 + 12
+
+
+def test_a_frame_that_fits_its_silhouettes_poorly_is_pointed_out(tmp_path, monkeypatch):
+    """A blob as large as the subject in one view's mask of frame 1 (a segmentation failure no
+    body can explain): that frame's precision and recall fall far below the others' and the CLI
+    names it, its overlay and the refit; the other frame is not named. (The toy fit's budget
+    leaves even a good frame near 93 % precision: the floor is lowered to 80 % here.)"""
+    from scapecap.fit.run import poor_fits
+    from scapecap.io.calibration import read_calibration
+    from scapecap.io.files import read_mask, write_image
+
+    take = make_toy_take(tmp_path / "t", n_frames=2)
+    cam = read_calibration(take / "calibration.yaml")[0].name
+    path = take / "masks" / cam / "000001.png"
+    m = read_mask(path).astype(bool)
+    ys, xs = np.nonzero(m)
+    h, w = ys.max() - ys.min() + 1, xs.max() - xs.min() + 1
+    blob = np.zeros_like(m)
+    x0 = 0 if xs.min() > m.shape[1] - xs.max() else m.shape[1] - w  # on the far side of the image
+    blob[ys.min():ys.min() + h, x0:x0 + w] = True
+    write_image(path, ((m | blob) * 255).astype(np.uint8))
+    monkeypatch.setattr(fit_run, "POOR_FIT", 0.8)
+    r = invoke(take, "--seed", "3")
+    assert r.exit_code == 0, r.output
+    recs = {f: json.loads((take / "out" / "fit" / f"{f}.json").read_text()) for f in ("000000", "000001")}
+    assert [f for f, _, _ in poor_fits(recs)] == ["000001"], {f: (x["precision"], x["recall"]) for f, x in recs.items()}
+    line = next(x for x in r.output.splitlines() if x.startswith("frame 000001: warning: the model matches"))
+    assert str(take / "out" / "overlays" / "000001.jpg") in line and "--frames 000001 --seed 4 --force" in line
+    assert "frame 000000: warning" not in r.output
+    assert poor_fits({"a": {"precision": 0.96, "recall": 0.949}, "b": {"precision": 0.99, "recall": 0.99}, "c": {}},
+                     floor=0.95) == [("a", 0.96, 0.949)]
