@@ -5,9 +5,10 @@ broad searches and the extremity branch, each on a random stream of its own and 
 the others. :class:`InitPool` runs them side by side: each worker holds a tracker of its own
 (cameras, settings, cylinder body and renderer as the parent's), takes the parent's body scale
 and the frame's masks and frames with each task, and returns the task's (state, cost,
-evaluations). Where the workers cannot run (they die, or cannot start), one warning is given
-and the searches run in the caller's process, to the same result. The costs are the same bits in every process (rounded, fixed-point sums), so a
-take tracks to the same numbers with any number of workers.
+evaluations). The costs are the same bits in every process (rounded, fixed-point sums), so a
+take tracks to the same numbers with any number of workers. Where the workers cannot run (they
+die, or cannot start), one warning is given and the searches run in the caller's process, to
+the same result.
 
 Workers start by ``spawn`` (an OpenGL context does not survive ``fork``), on the first
 initialization, and stay for the take.
