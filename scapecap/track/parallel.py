@@ -19,6 +19,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import pickle
+import signal
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -33,6 +34,8 @@ _WORKER = None
 
 def _init_worker(cameras, settings, body, backend, undistort):
     global _WORKER
+    # a Ctrl-C reaches the whole process group: the parent stops the workers (InitPool.terminate)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from scapecap.track.tracker import Tracker
 
@@ -75,14 +78,31 @@ class InitPool:
                 return [f.result() for f in futures]
             except (BrokenProcessPool, OSError, pickle.PicklingError) as exc:
                 self.broken = True
-                self.close()
+                self.terminate()
                 warnings.warn(f"the tracker's worker processes failed ({type(exc).__name__}: {exc}); "
                               f"initializing in this process (same result, slower)", RuntimeWarning, stacklevel=2)
+            except BaseException:  # an interrupt (Ctrl-C) or a failed search: stop the others at once
+                self.terminate()
+                raise
         return [tracker.initial_search(kind, hull, rng, pose) for kind, rng, pose in tasks]
 
     def close(self) -> None:
-        """Stop the workers: searches not started are dropped, running ones finish first (an
-        interrupt from the terminal reaches the workers too and stops them at once)."""
+        """Stop the idle workers (between initializations no search is running)."""
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
+
+    def terminate(self) -> None:
+        """Stop the workers now, searches running or not (a Ctrl-C: the workers ignore it, and
+        shutting the pool down would wait for the searches already queued; one interrupted take
+        took 30 s to exit that way)."""
+        if self._executor is None:
+            return
+        processes = list(getattr(self._executor, "_processes", {}).values())
+        self._executor.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            if p.is_alive():
+                p.terminate()
+        for p in processes:
+            p.join(timeout=5)
+        self._executor = None

@@ -295,3 +295,36 @@ def test_an_initialization_whose_workers_died_runs_here_with_a_warning(setup):
     (s0, c0, e0), (s1, c1, e1) = results
     np.testing.assert_array_equal(s0, s1)
     assert (c0, e0) == (c1, e1)
+
+
+def test_an_interrupt_while_the_workers_search_stops_them_at_once(setup, monkeypatch):
+    """Ctrl-C while the parent waits for the searches: the workers are stopped at once (shutting
+    the pool down would wait for the searches already queued) and the interrupt goes on up."""
+    import concurrent.futures
+    from dataclasses import replace
+
+    from scapecap.track.parallel import InitPool
+    from scapecap.track.visual_hull import carve
+
+    body, cams, truth, masks = setup
+    quick = replace(FAST, init_particles=30, init_layers=2, init_restarts=2, headings=4, heading_probes=(),
+                    init_limb_swaps=False)
+    hull = carve(cams, list(masks[0]), fine=0.03)
+    tr = Tracker(cams, quick, body=body, undistort=False)
+    try:
+        tr.cost.set_frame(list(masks[0]))
+        pool = InitPool(tr, 2)
+        tr.initialize(hull, np.random.default_rng(1))  # starts the workers
+        processes = list(pool._executor._processes.values())
+        assert processes and all(p.is_alive() for p in processes)
+
+        def interrupted(self, timeout=None):
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(concurrent.futures.Future, "result", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            tr.initialize(hull, np.random.default_rng(2))
+        assert pool._executor is None and not any(p.is_alive() for p in processes)
+    finally:
+        monkeypatch.undo()
+        tr.release()
