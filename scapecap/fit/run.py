@@ -166,7 +166,11 @@ WORKER_BYTES = 600 * 2**20
 def _init_worker(args):
     global _WORKER
     import os
+    import signal
 
+    # a Ctrl-C reaches the whole process group: the parent's pool stops the workers (with its
+    # traceback each, half printed, otherwise)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER = FrameFitter(*args)
 

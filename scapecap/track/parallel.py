@@ -99,10 +99,13 @@ class InitPool:
         if self._executor is None:
             return
         processes = list(getattr(self._executor, "_processes", {}).values())
-        self._executor.shutdown(wait=False, cancel_futures=True)
-        for p in processes:
+        for p in processes:  # first, so that the pool's own shutdown finds them gone
             if p.is_alive():
                 p.terminate()
         for p in processes:
-            p.join(timeout=5)
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+                p.join()
+        self._executor.shutdown(wait=True, cancel_futures=True)
         self._executor = None
