@@ -60,13 +60,17 @@ def command(take, views, cameras, frames, particles, layers, seed, init_pose, sc
             bar.update(1)
             bar.set_postfix(cost=f"{res.cost:.3g}")
 
+    def status(line):  # an initialization takes tens of seconds: say so on the bar
+        if bar is not None:
+            bar.set_postfix_str(line)
+
     def warn(msg):
         tqdm.write(f"warning: {msg}", file=sys.stderr)
 
     try:
         summary = track_take(take, out_dir, settings, seed=seed, frames=frames, views=views, cameras=cameras,
                              init_pose=init_pose, force=force, masks_dir=masks_dir, overlays=not no_overlays,
-                             progress=progress, warn=warn, start=start,
+                             progress=progress, warn=warn, start=start, status=status,
                              jobs=jobs if jobs > 0 else default_jobs(WORKER_BYTES))
     finally:
         if bar is not None:

@@ -100,7 +100,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
                masks_dir=None, overlays: bool = True, backend: str = "auto",
                progress: Callable[[FrameResult], None] | None = None,
                warn: Callable[[str], None] | None = None, start: Callable[[int], None] | None = None,
-               jobs: int = 1) -> dict:
+               jobs: int = 1, status: Callable[[str], None] | None = None) -> dict:
     """Track the cylinder body through a take and write the outputs (module docstring).
 
     Parameters
@@ -114,6 +114,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     start : called with the number of frames to track.
     jobs : processes for the searches of an initialization (:mod:`scapecap.track.parallel`; 1:
         this process alone). The track is the same for any number.
+    status : called with a line before a long step (``Tracker.on_status``: an initialization).
 
     Returns
     -------
@@ -142,6 +143,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     done = {r["frame"]: r for r in existing.get("frames", [])} if existing else {}
 
     tracker = Tracker(take.cameras, settings, backend=backend)
+    tracker.on_status = status
     searches = max(1, settings.init_restarts) + (1 if settings.init_extremities else 0)
     if min(int(jobs), searches) > 1:
         InitPool(tracker, min(int(jobs), searches))

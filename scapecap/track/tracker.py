@@ -272,6 +272,8 @@ class Tracker:
         #: Where an initialization's searches run side by side (:class:`scapecap.track.parallel.InitPool`);
         #: None: one after the other in this process.
         self.init_pool = None
+        #: Called with a line before a long step (an initialization), e.g. for a progress bar; or None.
+        self.on_status = None
         scale = settings.scale
         if scale is None:  # each camera on its own: a mixed rig's small cameras are not scaled twice
             scale = width_scales(self.cameras, WORK_WIDTH_PX)
@@ -524,6 +526,10 @@ class Tracker:
         st, cst, ev = self._run(state, local, s.init_particles, s.layers, rng, extra=limb_hypotheses(state))
         return (st, cst, ev) if cst < cost else (np.array(state, dtype=np.float64), float(cost), ev)
 
+    def _say(self, line: str) -> None:
+        if self.on_status is not None:
+            self.on_status(line)
+
     # ------------------------------------------------------------------ per frame
     def step(self, frame: str, masks, frames, rng: np.random.Generator, init_state=None) -> FrameResult:
         """Track one frame (module docstring). ``init_state`` (D,) replaces the hull initialization."""
@@ -568,6 +574,7 @@ class Tracker:
                 res.warnings.append(f"frame {frame}: cannot initialize without a visual hull; frame skipped")
                 res.seconds = time.perf_counter() - t0
                 return res
+            self._say(f"frame {frame}: initializing from the visual hull")
             st, cst, ev = self.initialize(hull, rng)
             res.initialized = True
             evals += ev
@@ -584,6 +591,7 @@ class Tracker:
             evals += ev
             if self._lost(st, cst, hull if hull_ok else None) and not hull.empty:
                 res.lost = True
+                self._say(f"frame {frame}: lost track, initializing from the visual hull")
                 st2, cst2, ev = self.initialize(hull, rng, start_pose=None)
                 evals += ev
                 res.reinitialized = True

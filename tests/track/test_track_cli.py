@@ -55,6 +55,8 @@ def test_outputs_and_resume(tmp_path, rendered):
     r = run([str(take), *FAST])
     assert r.exit_code == 0, r.output
     assert "2 of 2 frames tracked" in r.output
+    assert "frame 000000: initializing from the visual hull" in r.output  # the bar says what takes long
+    assert "frame 000001: initializing" not in r.output and "lost track" not in r.output
     doc = json.loads((take / "track" / "cylinders.json").read_text())
     assert doc["format_version"] == 1 and doc["cameras"] == ["cam0", "cam1", "cam2"]
     f0 = doc["frames"][0]
