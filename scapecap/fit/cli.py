@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 #: BLAS threads the fit runs with, set before numpy loads: with the machine's default (2 on these
 #: machines) the same seed gave a different fit than with 1 (the demo's first frame: final cost
@@ -98,11 +97,11 @@ def command(take, out_dir, frames, views, cameras, jobs, seed, evaluations, roun
         click.echo(f"skipped {len(res.skipped)} frame(s) already fitted (use --force to refit)")
     if res.records:
         click.echo(summary_table(res.summary))
-        out = Path(out_dir) if out_dir else Path(take) / "out"
         for frame, p, r in poor_fits(res.records):
+            overlay = res.out_dir / "overlays" / f"{frame}.jpg"
             click.echo(f"frame {frame}: warning: the model matches the silhouettes poorly (precision {100 * p:.1f} %, "
-                       f"recall {100 * r:.1f} %): see {out / 'overlays' / (frame + '.jpg')}; another seed may find "
-                       f"a better pose (the same command with --frames {frame} --seed {seed + 1} --force)", err=True)
+                       f"recall {100 * r:.1f} %): see {overlay}; another seed may find a better pose (the same "
+                       f"command with --frames {frame} --seed {seed + 1} --force)", err=True)
     if res.failed:
         names = ", ".join(sorted(res.failed))
         click.echo(f"error: {len(res.failed)} frame(s) failed: {names}", err=True)

@@ -53,12 +53,13 @@ def read_track(path) -> dict:
 @dataclass
 class TakeFit:
     """What :func:`fit_take` returns: records of the frames fitted now or earlier, the failures
-    ``{frame: message}``, the skipped frames and the summary dict."""
+    ``{frame: message}``, the skipped frames, the summary dict and the output folder."""
 
     records: dict = field(default_factory=dict)
     failed: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
     summary: dict = field(default_factory=dict)
+    out_dir: Path | None = None
 
 
 class FrameFitter:
@@ -102,8 +103,9 @@ class FrameFitter:
         of the camera (one take-A frame with one camera's mask blanked fitted 175 mm off the true
         surface). Returns (masks, names of the empty ones)."""
         masks = self.take.read_masks(frame, self.masks_dir)
-        empty = [n for n, m in zip(self.take.camera_names, masks) if m is not None and not np.any(m)]
-        return [None if (m is not None and not np.any(m)) else m for m in masks], empty
+        blank = [m is not None and not np.any(m) for m in masks]
+        empty = [n for n, b in zip(self.take.camera_names, blank) if b]
+        return [None if b else m for m, b in zip(masks, blank)], empty
 
     def fit(self, frame, init, config: FitConfig, seed: int, out_dir, beta=None, progress=None, write=True):
         """Fit one frame and (``write``) save its JSON, PLY and overlay. Returns the record."""
@@ -213,9 +215,9 @@ def shared_shape(fitter: FrameFitter, records: dict, config: FitConfig, budget: 
     betas = np.array([records[f]["betas"] for f in frames])
     poses = np.array([records[f]["pose"] for f in frames])
     trans = np.array([records[f]["translation"] for f in frames])
-    base = fitter.likelihoods(fitter.read_masks(frames[0])[0], config)[-1]
-    liks = [Likelihood(fitter.take.cameras, fitter.read_masks(f)[0], model.faces, 1.0,
-                       a=base.a, renderer=base.renderer) for f in frames]
+    masks = [fitter.read_masks(f)[0] for f in frames]
+    base = fitter.likelihoods(masks[0], config)[-1]
+    liks = [Likelihood(fitter.take.cameras, m, model.faces, 1.0, a=base.a, renderer=base.renderer) for m in masks]
 
     def cost(bs):
         out = np.zeros(len(bs))
@@ -319,7 +321,7 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
     track = read_track(track_path)
     worker_args = (str(take_dir), views, cameras, None if model_path is None else str(model_path),
                    None if masks_dir is None else str(masks_dir))
-    result = TakeFit()
+    result = TakeFit(out_dir=out_dir)
     todo = []
     for f in chosen:
         done = out_dir / "fit" / f"{f}.json"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def _cross_matrices(v: np.ndarray) -> np.ndarray:
+def cross_matrices(v: np.ndarray) -> np.ndarray:
     """(..., 3) vectors -> (..., 3, 3) cross-product matrices ``[v]x``."""
     k = np.zeros(v.shape[:-1] + (3, 3))
     k[..., 0, 1], k[..., 0, 2] = -v[..., 2], v[..., 1]
@@ -26,7 +26,7 @@ def rodrigues(axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
     -------
     (..., 3, 3) float64
     """
-    k = _cross_matrices(np.asarray(axes, dtype=np.float64))
+    k = cross_matrices(np.asarray(axes, dtype=np.float64))
     th = np.asarray(angles, dtype=np.float64)[..., None, None]
     # R = I + sin(th) K + (1 - cos(th)) K^2
     return np.eye(3) + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
@@ -40,7 +40,7 @@ def rotvec_matrices(rotvecs: np.ndarray) -> np.ndarray:
     """
     r = np.asarray(rotvecs, dtype=np.float64)
     th = np.linalg.norm(r, axis=-1)[..., None, None]
-    k = _cross_matrices(r)
+    k = cross_matrices(r)
     small = th < 1e-12
     safe = np.where(small, 1.0, th)
     s = np.where(small, 1.0, np.sin(safe) / safe)

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from scapecap.geometry.rotations import cross_matrices
+
 #: Smallest ratio of a singular value of the stacked camera x axes to the largest for its
 #: direction to count as spread over (two such: up is orthogonal to all axes; one: the axes are
 #: nearly parallel, and up is their mean image-up made orthogonal to them). A fan of cameras
@@ -109,7 +111,7 @@ def rotation_between(a, b) -> np.ndarray:
             axis = np.cross(a, [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
         return 2.0 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    k = cross_matrices(v)
     return np.eye(3) + k + k @ k / (1.0 + c)  # Rodrigues with sin = |v|, cos = c
 
 

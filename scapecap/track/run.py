@@ -144,9 +144,8 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
 
     tracker = Tracker(take.cameras, settings, backend=backend)
     tracker.on_status = status
-    searches = max(1, settings.init_restarts) + (1 if settings.init_extremities else 0)
-    if min(int(jobs), searches) > 1:
-        InitPool(tracker, min(int(jobs), searches))
+    if min(int(jobs), settings.initial_searches) > 1:
+        InitPool(tracker, min(int(jobs), settings.initial_searches))
     records = []
     report = SilhouetteRenderer(take.cameras, tracker.body.faces, scale=1.0, backend=backend)
     t0 = time.perf_counter()

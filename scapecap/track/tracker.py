@@ -195,6 +195,12 @@ class TrackSettings:
     penetration_weight: float = PENETRATION_WEIGHT
     prior_weight: float = PRIOR_WEIGHT
 
+    @property
+    def initial_searches(self) -> int:
+        """The independent searches of an initialization: the restarts and the extremity branch
+        (what :class:`scapecap.track.parallel.InitPool` can run side by side)."""
+        return max(1, self.init_restarts) + (1 if self.init_extremities else 0)
+
     def as_dict(self) -> dict:
         return asdict(self)
 
