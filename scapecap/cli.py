@@ -1,18 +1,20 @@
 """The ``scapecap`` command line: a thin click group; each stage's command lives in its own module
 (``scapecap/<stage>/cli.py``; ``export`` in ``scapecap/io/export_cli.py``), listed in ``COMMANDS``.
 
-Errors of kind :class:`~scapecap.errors.InputError` print one line ``error: ...`` and exit 2.
+Errors of kind :class:`~scapecap.errors.InputError` print one line ``error: ...`` and exit 2;
+warnings of kind :class:`~scapecap.errors.InputWarning` print one line ``warning: ...`` (once each).
 """
 
 from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 
 import click
 
 from scapecap import __version__
-from scapecap.errors import InputError
+from scapecap.errors import InputError, InputWarning
 
 #: (name, module, attribute) of each subcommand, in the order of the pipeline. A stage's module
 #: is imported only when its command runs (or for ``scapecap --help``), so that a command does
@@ -30,13 +32,27 @@ COMMANDS = [
 ]
 
 
+def _show_input_warning(message, category, filename, lineno, file=None, line=None):
+    """Print an :class:`InputWarning` as one line ``warning: ...`` (others as Python does)."""
+    if issubclass(category, InputWarning):
+        click.echo(f"warning: {message}", err=True)
+    else:
+        _python_showwarning(message, category, filename, lineno, file, line)
+
+
+_python_showwarning = warnings.showwarning
+
+
 class Group(click.Group):
     def invoke(self, ctx):
-        try:
-            return super().invoke(ctx)
-        except InputError as e:
-            click.echo(f"error: {e}", err=True)
-            ctx.exit(2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default", InputWarning)  # each message once
+            warnings.showwarning = _show_input_warning
+            try:
+                return super().invoke(ctx)
+            except InputError as e:
+                click.echo(f"error: {e}", err=True)
+                ctx.exit(2)
 
 
 class LazyGroup(Group):

@@ -1,4 +1,5 @@
-"""The one exception type that the CLI turns into a one-line message and a non-zero exit."""
+"""The exception type that the CLI turns into a one-line message and a non-zero exit, and the
+warning type that it prints as one line."""
 
 
 class InputError(Exception):
@@ -10,3 +11,8 @@ class InputError(Exception):
 
     def __init__(self, message: str):
         super().__init__(" ".join(str(message).split()))
+
+
+class InputWarning(UserWarning):
+    """Input that was accepted with an adjustment the user should know of (e.g. a calibration
+    scaled to its frames' size). The CLI prints it as ``warning: <message>``, once."""

@@ -35,8 +35,9 @@ def up_direction(cameras, up: str) -> np.ndarray:
 
 
 def take_masks(take_dir, calibration, n_frames: int = FLOOR_FRAMES):
-    """Masks of up to ``n_frames`` frames spread over a take: a list of per-frame camera lists
-    (the calibration's camera order). Raises InputError when the take has no masks."""
+    """Masks of up to ``n_frames`` frames spread over a take: (camera names, a list of per-frame
+    camera lists in the calibration's camera order, {name: (w, h)} the masks' image size, which
+    is the frames' size). Raises InputError when the take has no masks."""
     from scapecap.io.take import Take
 
     take = Take.open(take_dir, calibration=calibration, require_frames=False)
@@ -47,7 +48,7 @@ def take_masks(take_dir, calibration, n_frames: int = FLOOR_FRAMES):
     if not names:
         raise InputError(f"{take.root}: no frames")
     pick = sorted({names[int(round(i))] for i in np.linspace(0, len(names) - 1, min(n_frames, len(names)))})
-    return take.camera_names, [take.read_masks(f) for f in pick]
+    return take.camera_names, [take.read_masks(f) for f in pick], {c.name: c.size_wh for c in take.cameras}
 
 
 def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_frames: int = FLOOR_FRAMES):
@@ -75,13 +76,15 @@ def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_fr
     if take_dir is not None:
         from scapecap.track.visual_hull import floor_height
 
-        names, frames_masks = take_masks(take_dir, calibration)
+        names, frames_masks, sizes = take_masks(take_dir, calibration)
         by_name = {c.name: c for c in moved}
         missing = [n for n in names if n not in by_name]
         if missing:
             raise InputError(f"{take_dir}: camera(s) {', '.join(missing)} are not in the calibration")
+        # the take's frames may be the calibrated images resized (Take.open scales the cameras)
+        seeing = [by_name[n] if by_name[n].size_wh == sizes[n] else by_name[n].resized(sizes[n]) for n in names]
         try:
-            floor, soles = floor_height([by_name[n] for n in names], frames_masks)
+            floor, soles = floor_height(seeing, frames_masks)
         except ValueError as exc:
             raise InputError(f"{take_dir}: cannot place the floor: {exc}") from None
         shift = np.array([0.0, 0.0, -floor])

@@ -174,6 +174,11 @@ def _init_worker(args):
     # traceback each, half printed, otherwise)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import warnings
+
+    from scapecap.errors import InputWarning
+
+    warnings.simplefilter("ignore", InputWarning)  # the parent opened the same take and said it
     _WORKER = FrameFitter(*args)
 
 

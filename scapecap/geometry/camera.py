@@ -110,8 +110,14 @@ class Camera:
 
         Pixel centres map as ``u' = factor * (u + 0.5) - 0.5``.
         """
-        w = int(round(self.width * factor))
-        h = int(round(self.height * factor))
+        return self.resized((int(round(self.width * factor)), int(round(self.height * factor))))
+
+    def resized(self, size_wh) -> "Camera":
+        """The same camera for its image resized to ``size_wh`` = (w, h) pixels, each axis by its
+        own factor ``sx = w / width``, ``sy = h / height``; pixel centres map as
+        ``u' = sx * (u + 0.5) - 0.5`` (and likewise v). Distortion is unchanged (it acts on
+        normalized coordinates)."""
+        w, h = (int(v) for v in size_wh)
         sx, sy = w / self.width, h / self.height
         K = self.K.copy()
         K[0, 0] *= sx

@@ -4,8 +4,8 @@ one OpenCV FileStorage ``.yml`` holding both, under any name).
 
 All readers return cameras in the file's listed order (never sorted by name) and raise
 :class:`~scapecap.errors.InputError` naming the file and the field for malformed input.
-Units inside the package are meters; a TOML file in millimetres is detected (camera centres
-further than ``MM_DETECT_M`` from the origin) or named with ``units=``.
+Units inside the package are meters; a file in millimetres is detected (camera centres
+further than ``MM_DETECT_M`` from the origin) or named (``units`` in YAML/JSON, ``units=`` for TOML).
 """
 
 from __future__ import annotations
@@ -61,12 +61,21 @@ def _size(path, where, entry, key, name, size_lookup):
 
 #: Other names of the scapecap format's camera fields, as other tools write them (first found wins).
 FIELD_ALIASES = {
-    "K": ("K", "camera_matrix", "intrinsics", "matrix"),
-    "dist": ("dist", "distortion", "distortions", "dist_coeffs", "distCoeffs", "distortion_coefficients"),
-    "R": ("R", "rotation", "rvec"),
-    "t": ("t", "translation", "tvec", "T"),
-    "image_size": ("image_size", "size", "resolution"),
+    "K": ("K", "camera_matrix", "intrinsics", "matrix", "intrinsic", "intrinsic_matrix", "cameraMatrix"),
+    "dist": ("dist", "distortion", "distortions", "dist_coeffs", "distCoeffs", "distortion_coefficients", "D"),
+    "R": ("R", "rotation", "rvec", "rotation_matrix"),
+    "t": ("t", "translation", "tvec", "T", "translation_vector"),
+    "image_size": ("image_size", "size", "resolution", "img_size", "imgSize", "image_wh"),
 }
+#: Keys of a 3x4 projection matrix ``P = K [R | t]`` (read when K is missing).
+PROJECTION_KEYS = ("P", "projection", "projection_matrix", "proj")
+#: Keys of a world -> camera extrinsic matrix ``[R | t]`` (3x4, or 4x4 with the row 0 0 0 1).
+WORLD_TO_CAMERA_KEYS = ("extrinsic", "extrinsics", "extrinsic_matrix", "RT", "Rt", "world_to_camera", "w2c",
+                        "T_cw", "cam_from_world")
+#: Keys of a camera -> world pose matrix (the inverse of the extrinsic matrix), 3x4 or 4x4.
+CAMERA_TO_WORLD_KEYS = ("camera_to_world", "c2w", "T_wc", "world_from_cam", "pose")
+#: Keys of the camera centre in the world (read with R when t is missing: ``t = -R @ C``).
+CENTER_KEYS = ("center", "camera_center", "position", "C")
 
 
 def _canonical(entry) -> dict:
@@ -86,6 +95,111 @@ def _canonical(entry) -> dict:
     return out
 
 
+def _first(entry, keys):
+    """(key, value) of the first of ``keys`` in ``entry``; (None, None) if none is."""
+    for k in keys:
+        if k in entry:
+            return k, entry[k]
+    return None, None
+
+
+def _matrix(path, where, key, value, shapes) -> np.ndarray:
+    """``value`` as a float64 matrix of one of ``shapes`` (a flat list of the right length is
+    read row by row); InputError naming the field otherwise."""
+    a = _num(path, where, key, value)
+    for shape in shapes:
+        if a.shape == shape or a.size == int(np.prod(shape)) and a.ndim == 1:
+            a = a.reshape(shape)
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"{path}: {where}: {key}: contains NaN or infinite values")
+            return a
+    raise InputError(f"{path}: {where}: {key}: expected a {' or '.join('x'.join(map(str, s)) for s in shapes)} "
+                     f"matrix; got shape {a.shape}")
+
+
+def decompose_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K, R, t) of a finite camera's (3, 4) projection matrix ``P ~ K [R | t]`` (any scale or
+    sign): K upper triangular with positive focal lengths and ``K[2, 2] = 1``, R a rotation
+    (det +1), t in P's units. Raises ValueError for a singular left 3x3 block."""
+    from scipy.linalg import rq
+
+    P = np.asarray(P, dtype=np.float64)
+    M = P[:, :3]
+    d = np.linalg.det(M)
+    if not np.isfinite(d) or abs(d) < 1e-12 * max(1.0, np.abs(M).max()) ** 3:
+        raise ValueError("the projection matrix's left 3x3 block is singular")
+    if d < 0:  # P and -P are the same camera; pick the sign that gives det(R) = +1
+        P, M = -P, -M
+    K, R = rq(M)
+    D = np.diag(np.sign(np.diag(K)))  # make K's diagonal positive: K R = (K D)(D R)
+    K, R = K @ D, D @ R
+    t = np.linalg.solve(K, P[:, 3])
+    return K / K[2, 2], R, t
+
+
+def _intrinsics_dict(path, where, value):
+    """K from a mapping of ``fx``, ``fy`` (or one ``f``/``focal``), ``cx``, ``cy`` and an
+    optional ``skew``."""
+    def get(*keys):
+        k, v = _first(value, keys)
+        if k is None:
+            raise InputError(f"{path}: {where}: intrinsics: missing key '{keys[0]}'")
+        return float(_num(path, where, f"intrinsics.{k}", v))
+
+    fx = get("fx", "f", "focal", "focal_length")
+    fy = get("fy", "f", "focal", "focal_length") if any(k in value for k in ("fy", "f", "focal", "focal_length")) else fx
+    skew = float(_num(path, where, "intrinsics.skew", value.get("skew", value.get("s", 0.0))))
+    return np.array([[fx, skew, get("cx")], [0.0, fy, get("cy")], [0.0, 0.0, 1.0]])
+
+
+def _pose_fields(path, where, e) -> tuple:
+    """(K, R, t) of a canonical camera entry (t in file units), from the format's ``K``, ``R``,
+    ``t``, or else from the other ways tools write a camera: a 3x4 projection matrix
+    (:data:`PROJECTION_KEYS`), a mapping of ``fx fy cx cy`` (as ``intrinsics`` or in the entry
+    itself), a world -> camera ``[R | t]`` (:data:`WORLD_TO_CAMERA_KEYS`), a camera -> world
+    pose (:data:`CAMERA_TO_WORLD_KEYS`), or R with the camera centre (:data:`CENTER_KEYS`)."""
+    K = R = t = None
+    if "K" in e and isinstance(e["K"], dict):
+        K = _intrinsics_dict(path, where, e["K"])
+    elif "K" in e:
+        K = _num(path, where, "K", e["K"])
+        if K.size == 9:  # also a flat list of 9, row by row
+            K = K.reshape(3, 3)
+    elif all(k in e for k in ("fx", "cx", "cy")):
+        K = _intrinsics_dict(path, where, e)
+    else:
+        key, value = _first(e, PROJECTION_KEYS)
+        if key is not None:
+            try:
+                K, R, t = decompose_projection(_matrix(path, where, key, value, [(3, 4)]))
+            except ValueError as err:
+                raise InputError(f"{path}: {where}: {key}: {err}") from None
+    if R is None:
+        key, value = _first(e, WORLD_TO_CAMERA_KEYS)
+        inverse = False
+        if key is None:
+            key, value = _first(e, CAMERA_TO_WORLD_KEYS)
+            inverse = key is not None
+        if "R" not in e and key is not None:
+            T = _matrix(path, where, key, value, [(3, 4), (4, 4)])
+            R, t = T[:3, :3], T[:3, 3]
+            if inverse:
+                R, t = R.T, -R.T @ t
+        else:
+            R = _num(path, where, "R", _field(path, where, e, "R"))
+            if R.size == 3 and np.all(np.isfinite(R)):  # also a Rodrigues vector (as OpenCV and Anipose write)
+                R = cv2.Rodrigues(R.reshape(3, 1))[0]
+    if t is None:
+        key, value = _first(e, CENTER_KEYS)
+        if "t" not in e and key is not None and R.shape == (3, 3):
+            t = -R @ _num(path, where, key, value).reshape(-1)
+        else:
+            t = _num(path, where, "t", _field(path, where, e, "t"))
+    if K is None:
+        K = _field(path, where, e, "K")
+    return K, R, t
+
+
 def _camera_entries(path, entries):
     """(where, entry) of each camera: a list of entries with ``name``, or a mapping name -> entry
     (in file order)."""
@@ -102,46 +216,57 @@ def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
     Returns (cameras, metadata).
 
     Leniencies for files written by other tools: ``format_version`` may be missing; ``cameras``
-    may be a mapping of names to cameras; fields may have other common names
-    (:data:`FIELD_ALIASES`, e.g. ``camera_matrix``, ``rvec``, ``tvec``, ``width`` + ``height``);
-    beside the format's 3x3 ``K`` and ``R``, a flat list of 9 numbers (row by row) is read as K and
-    3 numbers as R's Rodrigues vector; ``t`` may be a column; ``dist`` may be missing (none); and
-    ``image_size`` may be missing when ``size_lookup(name) -> (w, h)`` gives it (the take's frames).
+    may be a mapping of names to cameras, and the document may be the cameras alone (a list, or
+    such a mapping); fields may have other common names (:data:`FIELD_ALIASES`, e.g.
+    ``camera_matrix``, ``rvec``, ``tvec``, ``width`` + ``height``); beside the format's 3x3 ``K``
+    and ``R``, a flat list of 9 numbers (row by row) is read as K, a mapping ``fx fy cx cy`` as K,
+    and 3 numbers as R's Rodrigues vector; ``t`` may be a column; a camera may instead be given
+    as a 3x4 projection matrix, a world -> camera or camera -> world matrix, or R and the camera
+    centre (:func:`_pose_fields`); ``dist`` may be missing (none); ``units`` may be missing
+    (millimetres are detected as in the TOML reader); and ``image_size`` may be missing when
+    ``size_lookup(name) -> (w, h)`` gives it (the take's frames).
     """
     path = Path(path)
     doc = read_json(path) if path.suffix.lower() == ".json" else read_yaml(path)
+    if isinstance(doc, list) or isinstance(doc, dict) and "cameras" not in doc and doc and all(
+            isinstance(v, dict) and any(k in v for k in ("K", *FIELD_ALIASES["K"], *PROJECTION_KEYS, "fx"))
+            for v in doc.values()):
+        doc = {"cameras": doc}  # the cameras alone: a list, or a mapping of names to cameras
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a mapping with 'cameras'")
     version = doc.get("format_version", FORMAT_VERSION)
     if version != FORMAT_VERSION:
         raise InputError(f"{path}: format_version: expected {FORMAT_VERSION}; got {version!r}")
-    units = doc.get("units", "m")
-    if units not in ("m", "mm"):
+    units = doc.get("units")
+    if units not in (None, "m", "mm"):
         raise InputError(f"{path}: units: expected 'm' or 'mm'; got {units!r}")
-    scale = 0.001 if units == "mm" else 1.0
-    cameras = []
+    raw = []
     for where, e in _camera_entries(path, doc.get("cameras")):
         e = _canonical(e)
         name = _field(path, where, e, "name")
         where = f"camera '{name}'"
-        fields = {k: _field(path, where, e, k) for k in ("K", "R", "t")}
-        fields["image_size"] = _size(path, where, e, "image_size", str(name), size_lookup)
-        try:
-            t = np.asarray(fields["t"], dtype=np.float64) * scale
-        except (TypeError, ValueError):
-            raise InputError(f"{path}: {where}: t: not a list of numbers") from None
-        K = _num(path, where, "K", fields["K"])
-        R = _num(path, where, "R", fields["R"])
-        if K.size == 9:  # also a flat list of 9, row by row
-            K = K.reshape(3, 3)
-        if R.size == 3 and np.all(np.isfinite(R)):  # also a Rodrigues vector (as OpenCV and Anipose write)
-            R = cv2.Rodrigues(R.reshape(3, 1))[0]
-        cameras.append(
-            _camera(path, where, name=str(name), size_wh=fields["image_size"], K=K,
-                    dist=_num(path, where, "dist", e.get("dist", [0, 0, 0, 0, 0])), R=R, t=t)
-        )
+        K, R, t = _pose_fields(path, where, e)
+        size = _size(path, where, e, "image_size", str(name), size_lookup)
+        raw.append((where, str(name), size, K, _num(path, where, "dist", e.get("dist", [0, 0, 0, 0, 0])), R,
+                    _num(path, where, "t", t)))
+    if units is None:
+        units = _detect_units(raw)
+    scale = 0.001 if units == "mm" else 1.0
+    cameras = [_camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
+               for (where, name, size, K, dist, R, t) in raw]
     _check_names(path, cameras)
     return cameras, dict(doc.get("metadata") or {})
+
+
+def _detect_units(raw) -> str:
+    """'mm' when the median camera centre of ``raw`` entries ``(where, name, size, K, dist, R, t)``
+    lies further than :data:`MM_DETECT_M` from the origin, else 'm'."""
+    centres = []
+    for (_, _, _, _, _, R, t) in raw:
+        R, t = np.asarray(R, dtype=np.float64), np.asarray(t, dtype=np.float64).reshape(-1)
+        if R.shape == (3, 3) and t.shape == (3,) and np.all(np.isfinite(R)) and np.all(np.isfinite(t)):
+            centres.append(np.linalg.norm(R.T @ t))
+    return "mm" if centres and np.median(centres) > MM_DETECT_M else "m"
 
 
 def _num(path, where, key, value):
@@ -210,8 +335,7 @@ def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> t
             R = cv2.Rodrigues(rvec)[0]
         raw.append((where, name, size, K, dist, R, tvec))
     if units is None:
-        centres = [np.linalg.norm(-R.T @ t) for (_, _, _, _, _, R, t) in raw if t.shape == (3,)]
-        units = "mm" if centres and np.median(centres) > MM_DETECT_M else "m"
+        units = _detect_units(raw)
     scale = 0.001 if units == "mm" else 1.0
     cameras = [
         _camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)

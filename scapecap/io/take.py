@@ -9,13 +9,14 @@ calibration's order.
 from __future__ import annotations
 
 import struct
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from scapecap.errors import InputError
+from scapecap.errors import InputError, InputWarning
 from scapecap.geometry.camera import Camera
 from scapecap.io.calibration import find_calibration, read_calibration
 from scapecap.io.files import IMAGE_SUFFIXES, list_images, natural_key, read_image, read_mask
@@ -60,6 +61,57 @@ def parse_camera_selection(names: list[str], views: int | None = None, cameras: 
             raise InputError(f"--views: expected 1..{len(chosen)}; got {views}")
         chosen = chosen[:views]
     return chosen
+
+
+def _frames_size(frames_dir: Path, videos_dir: Path, name: str) -> tuple[int, int] | None:
+    """(w, h) of camera ``name``'s first frame (``frames_dir/name/``, else its video), or None
+    when the take has neither."""
+    files = list_images(frames_dir / name) if (frames_dir / name).is_dir() else []
+    if files:
+        wh = image_header_wh(files[0])
+        if wh is None:
+            img = read_image(files[0])
+            wh = (img.shape[1], img.shape[0])
+        return wh
+    video = _find_video(videos_dir, name)
+    if video is not None:
+        cap = cv2.VideoCapture(str(video))
+        wh = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        cap.release()
+        return wh
+    return None
+
+
+#: Pixels by which a frame size may miss the calibration's size times one scale factor (rounding
+#: when a video was resized) and still be taken as the same image, resized.
+RESIZE_TOL_PX = 1.0
+
+
+def fit_to_frames(calib_path, cameras: list[Camera], frames_wh: list) -> list[Camera]:
+    """The ``cameras`` for frames of sizes ``frames_wh`` (one (w, h) per camera; None: unknown,
+    the camera as is).
+
+    Frames of another size with the same aspect ratio (within :data:`RESIZE_TOL_PX`: e.g. a
+    1920x1080 calibration for 960x540 video) are the calibrated image resized: the camera is
+    :meth:`Camera.resized` to them, with one :class:`~scapecap.errors.InputWarning` for all the
+    cameras resized alike. Another aspect ratio is an InputError naming the calibration file."""
+    out, resized = [], {}
+    for camera, wh in zip(cameras, frames_wh):
+        if wh is None or tuple(wh) == tuple(camera.size_wh):
+            out.append(camera)
+            continue
+        (w, h), (cw, ch) = wh, camera.size_wh
+        sx, sy = w / cw, h / ch
+        if max(abs(w - sy * cw), abs(h - sx * ch)) > RESIZE_TOL_PX:
+            raise InputError(f"{calib_path}: camera '{camera.name}': calibrated at {cw}x{ch} but its frames are "
+                             f"{w}x{h} (another aspect ratio, so not the same image resized)")
+        resized.setdefault((cw, ch, w, h), []).append(camera.name)
+        out.append(camera.resized((w, h)))
+    for (cw, ch, w, h), names in resized.items():
+        who = f"camera '{names[0]}'" if len(names) == 1 else f"cameras {', '.join(names)}"
+        warnings.warn(InputWarning(f"{calib_path}: {who}: calibrated at {cw}x{ch}, the frames are {w}x{h}: "
+                                   f"using the calibration scaled by {w / cw:.4g}"), stacklevel=2)
+    return out
 
 
 @dataclass
@@ -132,25 +184,16 @@ class Take:
         frames_dir, videos_dir = root / "frames", root / "videos"
 
         def size_lookup(name):
-            files = list_images(frames_dir / name) if (frames_dir / name).is_dir() else []
-            if files:
-                wh = image_header_wh(files[0])
-                if wh is None:
-                    img = read_image(files[0])
-                    wh = (img.shape[1], img.shape[0])
-                return wh
-            video = _find_video(videos_dir, name)
-            if video is not None:
-                cap = cv2.VideoCapture(str(video))
-                wh = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-                cap.release()
-                return wh
-            raise InputError(f"{calib_path}: camera '{name}': image size unknown (no frames/{name}/)")
+            wh = _frames_size(frames_dir, videos_dir, name)
+            if wh is None:
+                raise InputError(f"{calib_path}: camera '{name}': image size unknown (no frames/{name}/)")
+            return wh
 
         all_cams = read_calibration(calib_path, size_lookup=size_lookup)
         names = [c.name for c in all_cams]
         chosen = parse_camera_selection(names, views, cameras)
         cams = [c for n in chosen for c in all_cams if c.name == n]
+        cams = fit_to_frames(calib_path, cams, [_frames_size(frames_dir, videos_dir, c.name) for c in cams])
 
         frame_files, videos = {}, {}
         if frames_dir.is_dir():

@@ -336,3 +336,99 @@ def test_one_opencv_storage_file_with_intrinsics_and_extrinsics(tmp_path):
     write_calibration(tmp_path / "intri.yml", cams)
     (tmp_path / "intri.yml").rename(tmp_path / "lens.yml")
     assert_same(cams, read_calibration(tmp_path / "lens.yml"))
+
+
+def _assert_cameras_close(got, cams, atol=1e-9):
+    assert [c.name for c in got] == [c.name for c in cams]
+    for a, b in zip(got, cams):
+        assert a.size_wh == b.size_wh
+        for f in ("K", "dist", "R", "t"):
+            np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=0, atol=atol, err_msg=f"{a.name} {f}")
+
+
+def _rt(c):
+    return np.hstack([c.R, c.t[:, None]])
+
+
+@pytest.mark.parametrize("how", ["P", "-P scaled", "extrinsic 4x4", "RT 3x4", "camera_to_world", "center",
+                                 "intrinsics mapping", "fx in the entry"])
+def test_json_cameras_in_other_tools_terms(tmp_path, how):
+    """A camera as a projection matrix (any scale and sign), an extrinsic or pose matrix, R with
+    the centre, or intrinsics as fx fy cx cy: the same cameras as the format's K, R, t."""
+    import json
+
+    cams = rig()
+    entries = []
+    for c in cams:
+        e = {"name": c.name, "image_size": list(c.size_wh), "dist": c.dist.tolist()}
+        if how.startswith("P") or how.startswith("-P"):
+            P = c.K @ _rt(c) * (1.0 if how == "P" else -3.7)
+            e["P"] = P.tolist()
+        else:
+            e["K"] = c.K.tolist()
+            if how == "extrinsic 4x4":
+                e["extrinsic"] = np.vstack([_rt(c), [0, 0, 0, 1]]).tolist()
+            elif how == "RT 3x4":
+                e["RT"] = _rt(c).ravel().tolist()
+            elif how == "camera_to_world":
+                e["camera_to_world"] = np.vstack([np.hstack([c.R.T, c.center[:, None]]), [0, 0, 0, 1]]).tolist()
+            elif how == "center":
+                e["R"], e["center"] = c.R.tolist(), c.center.tolist()
+            else:
+                e["R"], e["t"] = c.R.tolist(), c.t.tolist()
+                del e["K"]
+                k = {"fx": c.K[0, 0], "fy": c.K[1, 1], "cx": c.K[0, 2], "cy": c.K[1, 2]}
+                if how == "intrinsics mapping":
+                    e["intrinsics"] = k
+                else:
+                    e.update(k)
+        entries.append(e)
+    p = tmp_path / "calibration.json"
+    p.write_text(json.dumps({"cameras": entries}))
+    _assert_cameras_close(read_calibration(p), cams)
+
+
+def test_decompose_projection_gives_a_rotation_and_positive_focals():
+    from scapecap.io.calibration import decompose_projection
+
+    for c in rig():
+        for s in (1.0, -0.01, 250.0):
+            K, R, t = decompose_projection(s * c.K @ _rt(c))
+            np.testing.assert_allclose(K, c.K, atol=1e-8)
+            np.testing.assert_allclose(R, c.R, atol=1e-10)
+            np.testing.assert_allclose(t, c.t, atol=1e-10)
+            assert np.linalg.det(R) > 0
+    with pytest.raises(ValueError, match="singular"):
+        decompose_projection(np.zeros((3, 4)))
+
+
+def test_json_of_cameras_alone_in_millimetres_without_units(tmp_path):
+    """A document that is only the cameras (a list, or a mapping of names), with t in mm and no
+    ``units``: millimetres detected as for TOML."""
+    import json
+
+    cams = rig()
+    as_list = [{"name": c.name, "image_size": list(c.size_wh), "K": c.K.tolist(), "dist": c.dist.tolist(),
+                "R": c.R.tolist(), "t": (1000 * c.t).tolist()} for c in cams]
+    p = tmp_path / "calibration.json"
+    p.write_text(json.dumps(as_list))
+    _assert_cameras_close(read_calibration(p), cams)
+    p.write_text(json.dumps({e.pop("name"): e for e in as_list}))
+    _assert_cameras_close(read_calibration(p), cams)
+
+
+@pytest.mark.parametrize("entry, fragment", [
+    ({"P": [[1, 2, 3, 4]] * 3}, "P: the projection matrix's left 3x3 block is singular"),
+    ({"P": [1, 2, 3]}, "P: expected a 3x4 matrix"),
+    ({"K": [[500, 0, 320], [0, 500, 240], [0, 0, 1]], "extrinsic": [[1, 0, 0], [0, 1, 0]]},
+     "extrinsic: expected a 3x4 or 4x4 matrix"),
+    ({"intrinsics": {"fx": 500, "cy": 240}, "R": [0, 0, 0], "t": [0, 0, 3]}, "intrinsics: missing key 'cx'"),
+    ({"K": [[500, 0, 320], [0, 500, 240], [0, 0, 1]], "R": [0, 0, 0]}, "missing key 't'"),
+])
+def test_malformed_cameras_in_other_tools_terms(tmp_path, entry, fragment):
+    import json
+
+    p = tmp_path / "calibration.json"
+    p.write_text(json.dumps({"cameras": [{"name": "c0", "image_size": [640, 480], **entry}]}))
+    with pytest.raises(InputError, match=r"calibration.json: camera 'c0': " + fragment.replace("(", r"\(")):
+        read_calibration(p)

@@ -146,3 +146,48 @@ def test_select_frames(spec, expected):
 def test_select_frames_errors(spec, fragment):
     with pytest.raises(InputError, match=fragment):
         select_frames(FRAMES, spec)
+
+
+def test_frames_of_the_calibrated_images_resized(tmp_path):
+    """A calibration at 2x the frames' size (same aspect ratio): the cameras are scaled to the
+    frames, with a warning naming the file, and project as the cameras of the frames' size."""
+    from scapecap.errors import InputWarning
+
+    root = make_take(tmp_path / "t")
+    write_calibration(root / "calibration.yaml", [c.scaled(2.0) for c in cameras()])
+    with pytest.warns(InputWarning) as said:
+        take = Take.open(root)
+    assert [str(w.message) for w in said] == [
+        f"{root / 'calibration.yaml'}: cameras cam2, cam10, cam1: calibrated at 128x96, the frames are 64x48: "
+        f"using the calibration scaled by 0.5"]
+    x = np.array([[0.1, -0.2, 1.1], [0.3, 0.2, 0.4]])
+    for got, want in zip(take.cameras, cameras()):
+        assert got.size_wh == (W, H)
+        np.testing.assert_allclose(got.K, want.K, atol=1e-12)
+        np.testing.assert_allclose(got.project(x), want.project(x), atol=1e-9)
+    assert take.read_frame("cam1", "000001").shape == (H, W, 3)
+
+
+def test_frames_of_another_aspect_ratio_than_the_calibration(tmp_path):
+    root = make_take(tmp_path / "t")
+    write_calibration(root / "calibration.yaml", [c.resized((2 * W, 2 * H + 6)) for c in cameras()])
+    with pytest.raises(InputError, match=r"calibration.yaml: camera 'cam2': calibrated at 128x102 but its frames are "
+                                         r"64x48 \(another aspect ratio"):
+        Take.open(root)
+
+
+def test_cli_says_a_resized_calibration_once_in_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from scapecap.cli import main
+
+    root = make_take(tmp_path / "t")
+    write_calibration(root / "calibration.yaml", [c.scaled(3.0) if c.name == "cam1" else c for c in cameras()])
+    for c in NAMES:
+        write_image(root / "background" / f"{c}.png", np.full((H, W, 3), 200, np.uint8))
+    res = CliRunner().invoke(main, ["subtract-background", str(root)])
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.stderr.splitlines() if "calibrated at" in ln]
+    assert lines == [f"warning: {root / 'calibration.yaml'}: camera 'cam1': calibrated at 192x144, the frames are "
+                     f"64x48: using the calibration scaled by 0.3333"]
+    assert len(list((root / "masks" / "cam1").glob("*.png"))) == 4
