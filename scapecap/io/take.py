@@ -63,17 +63,17 @@ def parse_camera_selection(names: list[str], views: int | None = None, cameras: 
     return chosen
 
 
-def _frames_size(frames_dir: Path, videos_dir: Path, name: str) -> tuple[int, int] | None:
-    """(w, h) of camera ``name``'s first frame (``frames_dir/name/``, else its video), or None
-    when the take has neither."""
-    files = list_images(frames_dir / name) if (frames_dir / name).is_dir() else []
+def _images_size(name: str, images_dir: Path, videos_dir: Path | None = None) -> tuple[int, int] | None:
+    """(w, h) of camera ``name``'s first image (``images_dir/name/``, else its video in
+    ``videos_dir``), or None when there is neither."""
+    files = list_images(images_dir / name) if (images_dir / name).is_dir() else []
     if files:
         wh = image_header_wh(files[0])
         if wh is None:
             img = read_image(files[0])
             wh = (img.shape[1], img.shape[0])
         return wh
-    video = _find_video(videos_dir, name)
+    video = _find_video(videos_dir, name) if videos_dir is not None else None
     if video is not None:
         cap = cv2.VideoCapture(str(video))
         wh = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
@@ -109,7 +109,7 @@ def fit_to_frames(calib_path, cameras: list[Camera], frames_wh: list) -> list[Ca
         out.append(camera.resized((w, h)))
     for (cw, ch, w, h), names in resized.items():
         who = f"camera '{names[0]}'" if len(names) == 1 else f"cameras {', '.join(names)}"
-        warnings.warn(InputWarning(f"{calib_path}: {who}: calibrated at {cw}x{ch}, the frames are {w}x{h}: "
+        warnings.warn(InputWarning(f"{calib_path}: {who}: calibrated at {cw}x{ch}, the take's images are {w}x{h}: "
                                    f"using the calibration scaled by {w / cw:.4g}"), stacklevel=2)
     return out
 
@@ -184,7 +184,7 @@ class Take:
         frames_dir, videos_dir = root / "frames", root / "videos"
 
         def size_lookup(name):
-            wh = _frames_size(frames_dir, videos_dir, name)
+            wh = _images_size(name, frames_dir, videos_dir)
             if wh is None:
                 raise InputError(f"{calib_path}: camera '{name}': image size unknown (no frames/{name}/)")
             return wh
@@ -193,7 +193,9 @@ class Take:
         names = [c.name for c in all_cams]
         chosen = parse_camera_selection(names, views, cameras)
         cams = [c for n in chosen for c in all_cams if c.name == n]
-        cams = fit_to_frames(calib_path, cams, [_frames_size(frames_dir, videos_dir, c.name) for c in cams])
+        # the images' size: the frames', else (a take of masks only) the masks'
+        sizes = [_images_size(c.name, frames_dir, videos_dir) or _images_size(c.name, root / "masks") for c in cams]
+        cams = fit_to_frames(calib_path, cams, sizes)
 
         frame_files, videos = {}, {}
         if frames_dir.is_dir():

@@ -158,7 +158,7 @@ def test_frames_of_the_calibrated_images_resized(tmp_path):
     with pytest.warns(InputWarning) as said:
         take = Take.open(root)
     assert [str(w.message) for w in said] == [
-        f"{root / 'calibration.yaml'}: cameras cam2, cam10, cam1: calibrated at 128x96, the frames are 64x48: "
+        f"{root / 'calibration.yaml'}: cameras cam2, cam10, cam1: calibrated at 128x96, the take's images are 64x48: "
         f"using the calibration scaled by 0.5"]
     x = np.array([[0.1, -0.2, 1.1], [0.3, 0.2, 0.4]])
     for got, want in zip(take.cameras, cameras()):
@@ -188,6 +188,19 @@ def test_cli_says_a_resized_calibration_once_in_one_line(tmp_path):
     res = CliRunner().invoke(main, ["subtract-background", str(root)])
     assert res.exit_code == 0, res.output
     lines = [ln for ln in res.stderr.splitlines() if "calibrated at" in ln]
-    assert lines == [f"warning: {root / 'calibration.yaml'}: camera 'cam1': calibrated at 192x144, the frames are "
+    assert lines == [f"warning: {root / 'calibration.yaml'}: camera 'cam1': calibrated at 192x144, the take's images are "
                      f"64x48: using the calibration scaled by 0.3333"]
     assert len(list((root / "masks" / "cam1").glob("*.png"))) == 4
+
+
+def test_a_take_of_masks_only_at_half_the_calibrated_size(tmp_path):
+    from scapecap.errors import InputWarning
+
+    root = tmp_path / "t"
+    write_calibration(root / "calibration.yaml", [c.scaled(2.0) for c in cameras()])
+    for c in NAMES:
+        write_image(root / "masks" / c / "000000.png", np.full((H, W), 255, np.uint8))
+    with pytest.warns(InputWarning, match="calibrated at 128x96, the take's images are 64x48"):
+        take = Take.open(root, require_frames=False)
+    assert take.frame_names == ["000000"]
+    assert [m.shape for m in take.read_masks("000000")] == [(H, W)] * 3
