@@ -91,8 +91,8 @@ def command(board_images, board_path, output, floor_image, truth, print_board, p
 @click.command("convert-calibration")
 @click.argument("src", type=click.Path(path_type=Path))
 @click.argument("dst", type=click.Path(path_type=Path))
-@click.option("--units", type=click.Choice(["m", "mm"]), default=None,
-              help="Units of a TOML input (default: millimetres detected from the camera centres).")
+@click.option("--units", type=click.Choice(["m", "cm", "mm"]), default=None,
+              help="Units of a TOML input (default: detected from the camera centres).")
 @click.option("--image-size", default=None, help="WxH for EasyMocap input files that do not store image sizes.")
 @click.option("--up", default=None, type=click.Choice(["auto", "+x", "-x", "+y", "-y", "+z", "-z"]),
               help="Turn the world so that this source direction is +Z (auto: from the cameras, which "

@@ -4,8 +4,8 @@ one OpenCV FileStorage ``.yml`` holding both, under any name).
 
 All readers return cameras in the file's listed order (never sorted by name) and raise
 :class:`~scapecap.errors.InputError` naming the file and the field for malformed input.
-Units inside the package are meters; a file in millimetres is detected (camera centres
-further than ``MM_DETECT_M`` from the origin) or named (``units`` in YAML/JSON, ``units=`` for TOML).
+Units inside the package are meters; a file in centimetres or millimetres is detected (from how far
+the camera centres lie from the origin) or named (``units`` in YAML/JSON, ``units=`` for TOML).
 """
 
 from __future__ import annotations
@@ -23,8 +23,13 @@ from scapecap.io.files import (atomic_write_bytes, atomic_write_text, read_json,
                                write_yaml)
 
 FORMAT_VERSION = 1
-#: A camera centre further than this from the world origin, in file units, means millimetres.
-MM_DETECT_M = 100.0
+#: Metres per file unit, by the names a file or ``--units`` may give.
+UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+#: A median camera centre further than this from the world origin, in file units, means
+#: centimetres (as CMU Panoptic writes); further than :data:`MM_DETECT_M`, millimetres.
+#: (Cameras that frame a whole body stand 1.5-10 m away: 150-1000 cm, 1500-10000 mm.)
+CM_DETECT_M = 50.0
+MM_DETECT_M = 1000.0
 CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.json", "calibration.toml", "intri.yml")
 
 
@@ -62,7 +67,8 @@ def _size(path, where, entry, key, name, size_lookup):
 #: Other names of the scapecap format's camera fields, as other tools write them (first found wins).
 FIELD_ALIASES = {
     "K": ("K", "camera_matrix", "intrinsics", "matrix", "intrinsic", "intrinsic_matrix", "cameraMatrix"),
-    "dist": ("dist", "distortion", "distortions", "dist_coeffs", "distCoeffs", "distortion_coefficients", "D"),
+    "dist": ("dist", "distortion", "distortions", "dist_coeffs", "distCoeffs", "distortion_coefficients", "D",
+             "distCoef", "dist_coef"),
     "R": ("R", "rotation", "rvec", "rotation_matrix"),
     "t": ("t", "translation", "tvec", "T", "translation_vector"),
     "image_size": ("image_size", "size", "resolution", "img_size", "imgSize", "image_wh"),
@@ -238,8 +244,8 @@ def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
     if version != FORMAT_VERSION:
         raise InputError(f"{path}: format_version: expected {FORMAT_VERSION}; got {version!r}")
     units = doc.get("units")
-    if units not in (None, "m", "mm"):
-        raise InputError(f"{path}: units: expected 'm' or 'mm'; got {units!r}")
+    if units is not None and units not in UNIT_SCALES:
+        raise InputError(f"{path}: units: expected one of {', '.join(UNIT_SCALES)}; got {units!r}")
     raw = []
     for where, e in _camera_entries(path, doc.get("cameras")):
         e = _canonical(e)
@@ -251,7 +257,7 @@ def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
                     _num(path, where, "t", t)))
     if units is None:
         units = _detect_units(raw)
-    scale = 0.001 if units == "mm" else 1.0
+    scale = UNIT_SCALES[units]
     cameras = [_camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
                for (where, name, size, K, dist, R, t) in raw]
     _check_names(path, cameras)
@@ -259,14 +265,16 @@ def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
 
 
 def _detect_units(raw) -> str:
-    """'mm' when the median camera centre of ``raw`` entries ``(where, name, size, K, dist, R, t)``
-    lies further than :data:`MM_DETECT_M` from the origin, else 'm'."""
+    """The file's unit from the median distance of the camera centres of ``raw`` entries
+    ``(where, name, size, K, dist, R, t)`` to the origin: 'mm' beyond :data:`MM_DETECT_M`, 'cm'
+    beyond :data:`CM_DETECT_M`, else 'm'."""
     centres = []
     for (_, _, _, _, _, R, t) in raw:
         R, t = np.asarray(R, dtype=np.float64), np.asarray(t, dtype=np.float64).reshape(-1)
         if R.shape == (3, 3) and t.shape == (3,) and np.all(np.isfinite(R)) and np.all(np.isfinite(t)):
             centres.append(np.linalg.norm(R.T @ t))
-    return "mm" if centres and np.median(centres) > MM_DETECT_M else "m"
+    d = float(np.median(centres)) if centres else 0.0
+    return "mm" if d > MM_DETECT_M else "cm" if d > CM_DETECT_M else "m"
 
 
 def _num(path, where, key, value):
@@ -307,9 +315,9 @@ def write_calibration_yaml(path, cameras, metadata=None) -> Path:
 def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> tuple[list[Camera], dict]:
     """Read an Anipose/FreeMoCap/Pose2Sim ``calibration.toml`` (``[cam_N]`` sections).
 
-    ``units``: 'm' or 'mm'; None detects millimetres from the camera centres. A section without
-    ``size`` takes it from ``size_lookup(name) -> (w, h)`` when given; ``rotation`` is a Rodrigues
-    vector (Anipose) or a 3x3 matrix.
+    ``units``: 'm', 'cm' or 'mm'; None detects them from the camera centres (:func:`_detect_units`).
+    A section without ``size`` takes it from ``size_lookup(name) -> (w, h)`` when given;
+    ``rotation`` is a Rodrigues vector (Anipose) or a 3x3 matrix.
     """
     path = Path(path)
     try:
@@ -336,7 +344,7 @@ def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> t
         raw.append((where, name, size, K, dist, R, tvec))
     if units is None:
         units = _detect_units(raw)
-    scale = 0.001 if units == "mm" else 1.0
+    scale = UNIT_SCALES[units]
     cameras = [
         _camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
         for (where, name, size, K, dist, R, t) in raw

@@ -432,3 +432,19 @@ def test_malformed_cameras_in_other_tools_terms(tmp_path, entry, fragment):
     p.write_text(json.dumps({"cameras": [{"name": "c0", "image_size": [640, 480], **entry}]}))
     with pytest.raises(InputError, match=r"calibration.json: camera 'c0': " + fragment.replace("(", r"\(")):
         read_calibration(p)
+
+
+def test_json_as_cmu_panoptic_writes_it_in_centimetres(tmp_path):
+    """``resolution``, ``distCoef``, t as a column, in cm and no ``units``: read in metres."""
+    import json
+
+    cams = rig()
+    doc = {"calibDataSource": "x", "cameras": [
+        {"name": c.name, "type": "hd", "resolution": list(c.size_wh), "K": c.K.tolist(), "distCoef": c.dist.tolist(),
+         "R": c.R.tolist(), "t": (100 * c.t[:, None]).tolist()} for c in cams]}
+    p = tmp_path / "calibration.json"
+    p.write_text(json.dumps(doc))
+    _assert_cameras_close(read_calibration(p), cams)
+    doc["units"] = "cm"
+    p.write_text(json.dumps(doc))
+    _assert_cameras_close(read_calibration(p), cams)
