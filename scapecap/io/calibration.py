@@ -1,6 +1,6 @@
 """Calibration files: scapecap ``calibration.yaml`` (or the same as ``calibration.json``),
 Anipose/FreeMoCap/Pose2Sim ``calibration.toml``, EasyMocap ``intri.yml`` + ``extri.yml`` (also
-one OpenCV FileStorage ``.yml`` holding both, under any name).
+one OpenCV FileStorage ``.yml`` holding both, under any name, and the same as FileStorage XML).
 
 All readers return cameras in the file's listed order (never sorted by name) and raise
 :class:`~scapecap.errors.InputError` naming the file and the field for malformed input.
@@ -30,7 +30,8 @@ UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: (Cameras that frame a whole body stand 1.5-10 m away: 150-1000 cm, 1500-10000 mm.)
 CM_DETECT_M = 50.0
 MM_DETECT_M = 1000.0
-CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.json", "calibration.toml", "intri.yml")
+CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.json", "calibration.toml", "intri.yml",
+                     "calibration.xml", "intri.xml")
 
 
 def _camera(path, where, **fields) -> Camera:
@@ -501,9 +502,12 @@ def write_calibration_easymocap(intri_path, extri_path, cameras) -> None:
 # ---------------------------------------------------------------------------- dispatch
 def _is_opencv_storage(path) -> bool:
     """Whether a .yaml/.yml file is OpenCV FileStorage (a ``%YAML`` header and ``!!opencv-matrix``
-    nodes, which plain YAML readers reject), not plain YAML."""
+    nodes, which plain YAML readers reject), not plain YAML; an .xml file, whether it is
+    FileStorage XML (an ``<opencv_storage>`` element)."""
     with open(path, "rb") as fh:
         head = fh.read(1 << 16)
+    if Path(path).suffix.lower() == ".xml":
+        return b"<opencv_storage>" in head
     return head.startswith(b"%YAML") and b"opencv-matrix" in head
 
 
@@ -516,7 +520,7 @@ def _extrinsics_file(path) -> Path:
         own = all(not fs.getNode(f"T_{n}").empty() for n in names)
     finally:
         fs.release()
-    return Path(path) if own else Path(path).with_name("extri.yml")
+    return Path(path) if own else Path(path).with_name("extri" + (".xml" if Path(path).suffix.lower() == ".xml" else ".yml"))
 
 
 def read_calibration(path, size_lookup=None, units: str | None = None) -> list[Camera]:
@@ -531,13 +535,15 @@ def read_calibration_with_metadata(path, size_lookup=None, units: str | None = N
     suffix = path.suffix.lower()
     if suffix == ".toml":
         return read_calibration_toml(path, units, size_lookup)
-    if path.name in ("intri.yml", "extri.yml"):
-        return read_calibration_easymocap(path.with_name("intri.yml"), path.with_name("extri.yml"), size_lookup)
-    if suffix in (".yaml", ".yml") and _is_opencv_storage(path):
+    if path.name in ("intri.yml", "extri.yml", "intri.xml", "extri.xml"):
+        return read_calibration_easymocap(path.with_name("intri" + suffix), path.with_name("extri" + suffix),
+                                          size_lookup)
+    if suffix in (".yaml", ".yml", ".xml") and _is_opencv_storage(path):
         return read_calibration_easymocap(path, _extrinsics_file(path), size_lookup)
     if suffix in (".yaml", ".yml", ".json"):
         return read_calibration_yaml(path, size_lookup)
-    raise InputError(f"{path}: unknown calibration format (expected .yaml, .json, .toml or EasyMocap intri.yml)")
+    raise InputError(f"{path}: unknown calibration format (expected .yaml, .json, .toml, EasyMocap intri.yml "
+                     f"or OpenCV FileStorage .xml)")
 
 
 def write_calibration(path, cameras, metadata=None) -> Path:
@@ -564,5 +570,5 @@ def find_calibration(take_dir) -> Path:
             p = folder / name
             if p.is_file():
                 return p
-    raise InputError(f"{take_dir}: no calibration.yaml, calibration.json, calibration.toml or intri.yml in the take "
-                     f"or its parent folders")
+    raise InputError(f"{take_dir}: no calibration.yaml, calibration.json, calibration.toml, intri.yml or "
+                     f"calibration.xml in the take or its parent folders")

@@ -448,3 +448,36 @@ def test_json_as_cmu_panoptic_writes_it_in_centimetres(tmp_path):
     doc["units"] = "cm"
     p.write_text(json.dumps(doc))
     _assert_cameras_close(read_calibration(p), cams)
+
+
+def _write_storage(path, cams, intrinsics=True, extrinsics=True):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("names", [c.name for c in cams])
+    for c in cams:
+        if intrinsics:
+            fs.write(f"K_{c.name}", c.K)
+            fs.write(f"dist_{c.name}", c.dist.reshape(1, -1))
+            fs.write(f"W_{c.name}", c.width)
+            fs.write(f"H_{c.name}", c.height)
+        if extrinsics:
+            fs.write(f"R_{c.name}", cv2.Rodrigues(c.R)[0])
+            fs.write(f"T_{c.name}", c.t.reshape(3, 1))
+    fs.release()
+
+
+def test_opencv_storage_xml(tmp_path):
+    """FileStorage XML: one file holding both (found as calibration.xml), or intri.xml + extri.xml."""
+    cams = rig()
+    _write_storage(tmp_path / "calibration.xml", cams)
+    assert find_calibration(tmp_path) == (tmp_path / "calibration.xml").resolve()
+    _assert_cameras_close(read_calibration(tmp_path / "calibration.xml"), cams, atol=1e-12)
+    split = tmp_path / "split"
+    split.mkdir()
+    _write_storage(split / "intri.xml", cams, extrinsics=False)
+    _write_storage(split / "extri.xml", cams, intrinsics=False)
+    assert find_calibration(split) == (split / "intri.xml").resolve()
+    for name in ("intri.xml", "extri.xml"):
+        _assert_cameras_close(read_calibration(split / name), cams, atol=1e-12)
+    (tmp_path / "other.xml").write_text("<cameras/>")
+    with pytest.raises(InputError, match="other.xml: unknown calibration format"):
+        read_calibration(tmp_path / "other.xml")
