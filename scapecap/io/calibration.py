@@ -207,18 +207,28 @@ def _pose_fields(path, where, e) -> tuple:
     return K, R, t
 
 
+def _pick_name(name, key, present) -> str:
+    """A camera's name: its ``name`` field, unless the take (``present``: the camera names its
+    folders use) has no camera of that name but one named as the camera's key in the file (a
+    TOML section, a mapping's key), as Pose2Sim writes ``[cam_01]`` with ``name = "M11139"``."""
+    name = str(name)
+    if key is not None and present is not None and name not in present and str(key) in present:
+        return str(key)
+    return name
+
+
 def _camera_entries(path, entries):
-    """(where, entry) of each camera: a list of entries with ``name``, or a mapping name -> entry
-    (in file order)."""
+    """(where, key, entry) of each camera: a list of entries with ``name`` (key None), or a
+    mapping key -> entry (in file order; the key is the name where the entry has none)."""
     if isinstance(entries, dict):
-        return [(f"cameras.{k}", {"name": k, **v} if isinstance(v, dict) and "name" not in v else v)
+        return [(f"cameras.{k}", k, {"name": k, **v} if isinstance(v, dict) and "name" not in v else v)
                 for k, v in entries.items()]
     if isinstance(entries, list):
-        return [(f"cameras[{i}]", e) for i, e in enumerate(entries)]
+        return [(f"cameras[{i}]", None, e) for i, e in enumerate(entries)]
     raise InputError(f"{path}: cameras: expected a list of cameras (or a mapping of names to cameras)")
 
 
-def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
+def read_calibration_yaml(path, size_lookup=None, present=None) -> tuple[list[Camera], dict]:
     """Read a scapecap ``calibration.yaml`` (or the same document as ``calibration.json``).
     Returns (cameras, metadata).
 
@@ -231,7 +241,9 @@ def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
     as a 3x4 projection matrix, a world -> camera or camera -> world matrix, or R and the camera
     centre (:func:`_pose_fields`); ``dist`` may be missing (none); ``units`` may be missing
     (millimetres are detected as in the TOML reader); and ``image_size`` may be missing when
-    ``size_lookup(name) -> (w, h)`` gives it (the take's frames).
+    ``size_lookup(name) -> (w, h)`` gives it (the take's frames). With ``present`` (the camera
+    names of the take's folders), a mapping's key names a camera whose ``name`` the take lacks
+    (:func:`_pick_name`).
     """
     path = Path(path)
     doc = read_json(path) if path.suffix.lower() == ".json" else read_yaml(path)
@@ -248,9 +260,9 @@ def read_calibration_yaml(path, size_lookup=None) -> tuple[list[Camera], dict]:
     if units is not None and units not in UNIT_SCALES:
         raise InputError(f"{path}: units: expected one of {', '.join(UNIT_SCALES)}; got {units!r}")
     raw = []
-    for where, e in _camera_entries(path, doc.get("cameras")):
+    for where, key, e in _camera_entries(path, doc.get("cameras")):
         e = _canonical(e)
-        name = _field(path, where, e, "name")
+        name = _pick_name(_field(path, where, e, "name"), key, present)
         where = f"camera '{name}'"
         K, R, t = _pose_fields(path, where, e)
         size = _size(path, where, e, "image_size", str(name), size_lookup)
@@ -313,12 +325,14 @@ def write_calibration_yaml(path, cameras, metadata=None) -> Path:
 
 
 # ---------------------------------------------------------------------------- anipose toml
-def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> tuple[list[Camera], dict]:
+def read_calibration_toml(path, units: str | None = None, size_lookup=None, present=None) -> tuple[list[Camera], dict]:
     """Read an Anipose/FreeMoCap/Pose2Sim ``calibration.toml`` (``[cam_N]`` sections).
 
     ``units``: 'm', 'cm' or 'mm'; None detects them from the camera centres (:func:`_detect_units`).
     A section without ``size`` takes it from ``size_lookup(name) -> (w, h)`` when given;
-    ``rotation`` is a Rodrigues vector (Anipose) or a 3x3 matrix.
+    ``rotation`` is a Rodrigues vector (Anipose) or a 3x3 matrix. With ``present`` (the camera
+    names of the take's folders), the section's key names a camera whose ``name`` the take lacks
+    (:func:`_pick_name`).
     """
     path = Path(path)
     try:
@@ -328,7 +342,7 @@ def read_calibration_toml(path, units: str | None = None, size_lookup=None) -> t
     sections = [(k, v) for k, v in doc.items() if isinstance(v, dict) and k != "metadata"]
     raw = []
     for key, e in sections:
-        name = str(e.get("name", key))
+        name = _pick_name(e.get("name", key), key, present)
         where = f"[{key}]"
         size = _size(path, where, e, "size", name, size_lookup)
         K = _num(path, where, "matrix", _field(path, where, e, "matrix"))
@@ -523,25 +537,28 @@ def _extrinsics_file(path) -> Path:
     return Path(path) if own else Path(path).with_name("extri" + (".xml" if Path(path).suffix.lower() == ".xml" else ".yml"))
 
 
-def read_calibration(path, size_lookup=None, units: str | None = None) -> list[Camera]:
-    """Read any supported calibration file (by name/suffix). Returns the cameras in file order."""
-    return read_calibration_with_metadata(path, size_lookup, units)[0]
+def read_calibration(path, size_lookup=None, units: str | None = None, present=None) -> list[Camera]:
+    """Read any supported calibration file (by name/suffix). Returns the cameras in file order.
+
+    ``present``: the camera names a take's folders use, or None (see :func:`_pick_name`)."""
+    return read_calibration_with_metadata(path, size_lookup, units, present)[0]
 
 
-def read_calibration_with_metadata(path, size_lookup=None, units: str | None = None) -> tuple[list[Camera], dict]:
+def read_calibration_with_metadata(path, size_lookup=None, units: str | None = None,
+                                   present=None) -> tuple[list[Camera], dict]:
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: calibration file not found")
     suffix = path.suffix.lower()
     if suffix == ".toml":
-        return read_calibration_toml(path, units, size_lookup)
+        return read_calibration_toml(path, units, size_lookup, present)
     if path.name in ("intri.yml", "extri.yml", "intri.xml", "extri.xml"):
         return read_calibration_easymocap(path.with_name("intri" + suffix), path.with_name("extri" + suffix),
                                           size_lookup)
     if suffix in (".yaml", ".yml", ".xml") and _is_opencv_storage(path):
         return read_calibration_easymocap(path, _extrinsics_file(path), size_lookup)
     if suffix in (".yaml", ".yml", ".json"):
-        return read_calibration_yaml(path, size_lookup)
+        return read_calibration_yaml(path, size_lookup, present)
     raise InputError(f"{path}: unknown calibration format (expected .yaml, .json, .toml, EasyMocap intri.yml "
                      f"or OpenCV FileStorage .xml)")
 

@@ -189,7 +189,10 @@ class Take:
                 raise InputError(f"{calib_path}: camera '{name}': image size unknown (no frames/{name}/)")
             return wh
 
-        all_cams = read_calibration(calib_path, size_lookup=size_lookup)
+        present = {p.name for d in (frames_dir, root / "masks") if d.is_dir() for p in d.iterdir() if p.is_dir()}
+        if videos_dir.is_dir():
+            present |= {p.stem for p in videos_dir.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES}
+        all_cams = read_calibration(calib_path, size_lookup=size_lookup, present=present)
         names = [c.name for c in all_cams]
         chosen = parse_camera_selection(names, views, cameras)
         cams = [c for n in chosen for c in all_cams if c.name == n]

@@ -204,3 +204,25 @@ def test_a_take_of_masks_only_at_half_the_calibrated_size(tmp_path):
         take = Take.open(root, require_frames=False)
     assert take.frame_names == ["000000"]
     assert [m.shape for m in take.read_masks("000000")] == [(H, W)] * 3
+
+
+@pytest.mark.parametrize("folders", ["keys", "names"])
+def test_toml_sections_name_the_cameras_when_the_take_uses_their_keys(tmp_path, folders):
+    """Pose2Sim writes ``[cam_01]`` with ``name = "M11139"``: a take whose folders are the section
+    keys opens with those names; one whose folders are the names, with the names."""
+    from scapecap.io.calibration import toml_text
+
+    root = tmp_path / "t"
+    root.mkdir()
+    text = toml_text(cameras())
+    for i, n in enumerate(NAMES):  # sections [cam_i] keep name = "<n>"
+        text = text.replace(f'name = "{n}"', f'name = "serial{i}"')
+    (root / "calibration.toml").write_text(text)
+    keys = [line.strip("[]") for line in text.splitlines() if line.startswith("[") and "metadata" not in line]
+    use = keys if folders == "keys" else [f"serial{i}" for i in range(len(NAMES))]
+    for c in use:
+        write_image(root / "frames" / c / "000000.png", np.zeros((H, W, 3), np.uint8))
+    take = Take.open(root)
+    assert take.camera_names == use
+    for got, want in zip(take.cameras, cameras()):
+        np.testing.assert_allclose(got.R, want.R, atol=1e-9)
