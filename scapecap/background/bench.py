@@ -182,7 +182,8 @@ def _bench_synth(root) -> list[dict]:
 
 
 def _bench_jpeg(root, dst, label: str, quality: int = 90) -> list[dict]:
-    """The same take with frames and plates stored as JPEG: mean IoU of both methods."""
+    """The same take with frames and plates stored as JPEG: mean IoU of both methods, and of
+    horprasert without the halo's blend test (``halo_alpha`` 0)."""
     import shutil
 
     import cv2
@@ -193,8 +194,12 @@ def _bench_jpeg(root, dst, label: str, quality: int = 90) -> list[dict]:
         cv2.imwrite(str(p.with_suffix(".jpg")), cv2.imread(str(p)), [cv2.IMWRITE_JPEG_QUALITY, quality])
         p.unlink()
     rows = []
-    for method, kw in (("horprasert", {"thresholds": Thresholds(halo_px=2)}), ("mog2", {})):
+    for method, what, kw in (("horprasert", "horprasert", {"thresholds": Thresholds(halo_px=2)}),
+                             ("horprasert", "horprasert with --halo-alpha 0 (the luma test alone)",
+                              {"thresholds": Thresholds(halo_px=2, halo_alpha=0.0)}),
+                             ("mog2", "mog2", {})):
         _, _, ious = _run(dst, method, 2, **kw)
-        rows.append({"name": f"{label}: {method} mean IoU (min camera {min(ious.values()):.4f})",
-                     "value": float(np.mean(list(ious.values()))), "unit": "", "target": ">= 0.97" if method == "horprasert" else ""})
+        rows.append({"name": f"{label}: {what} mean IoU (min camera {min(ious.values()):.4f})",
+                     "value": float(np.mean(list(ious.values()))), "unit": "",
+                     "target": ">= 0.97" if what == "horprasert" else ""})
     return rows

@@ -42,6 +42,9 @@ _D = Thresholds()
 @click.option("--halo-px", type=int, default=None,
               help="Ring along the silhouette's border where only luma evidence counts (lossy input's colour bleed); "
                    "default: 2 for JPEG frames and lossy videos, 0 for lossless input.")
+@click.option("--halo-alpha", type=float, default=_D.halo_alpha, show_default=True,
+              help="In that ring, keep a pixel the luma test drops when it is at least this much a blend of the "
+                   "person's colour nearby (0: off).")
 @click.option("--median", type=int, default=_D.median, show_default=True, help="Median filter size (odd; 1: off).")
 @click.option("--open-px", type=int, default=_D.open_px, show_default=True, help="Opening radius, pixels.")
 @click.option("--close-px", type=int, default=_D.close_px, show_default=True, help="Closing radius, pixels.")
@@ -49,7 +52,7 @@ _D = Thresholds()
 @click.option("--keep-fraction", type=float, default=_D.keep_fraction, show_default=True, help="Keep components of at least this fraction of the largest.")
 @click.option("--min-area", type=int, default=_D.min_area, show_default=True, help="Drop components smaller than this, pixels.")
 def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_dir, calibration, seed, cd, shadow_low,
-            highlight_high, sigma, sigma_floor, ncc, cd_local, halo_px, median, open_px, close_px, max_hole, keep_fraction, min_area):
+            highlight_high, sigma, sigma_floor, ncc, cd_local, halo_px, halo_alpha, median, open_px, close_px, max_hole, keep_fraction, min_area):
     """Binary silhouettes masks/<cam>/<frame>.png for every camera and frame of TAKE_DIR.
 
     Frames come from frames/<cam>/ or videos/<cam>.mp4, clean plates from background/<cam>.png
@@ -70,7 +73,7 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
         thresholds = Thresholds(cd=cd, shadow_low=shadow_low, highlight_high=highlight_high, sigma_floor=sigma_floor,
                                 median=median, open_px=open_px, close_px=close_px, max_hole=max_hole,
                                 keep_fraction=keep_fraction, min_area=min_area, ncc=ncc,
-                                cd_local=cd_local, halo_px=halo_px).validated()
+                                cd_local=cd_local, halo_px=halo_px, halo_alpha=halo_alpha).validated()
     except ValueError as e:
         raise InputError(f"threshold option: {e}") from None
     frames = take.select_frames(frames_spec)

@@ -208,3 +208,43 @@ def test_region_of_interest_changes_no_silhouette(tmp_path):
                     assert not (x & ~y).any()  # nothing labelled outside what the full test labels
         plate = take.background_plates(cam)[0]
         assert not fast(plate)[0].any()
+
+
+def test_matte_alpha_of_a_blend():
+    """A pixel that is 70 % the person's colour and 30 % the plate's: alpha 0.7; no person's
+    colour nearby, or one too near the plate's: 0."""
+    from scapecap.background.model import matte_alpha
+
+    E = np.full((30, 40, 3), 120.0, np.float32)
+    F = np.array([40.0, 90.0, 200.0], np.float32)
+    frame = E.copy()
+    fg = np.zeros((30, 40), bool)
+    fg[5:25, 10:20] = True
+    frame[fg] = F
+    frame[5:25, 20] = 0.7 * F + 0.3 * E[0, 0]
+    a = matte_alpha(frame, E, fg)
+    np.testing.assert_allclose(a[8:22, 20], 0.7, atol=1e-5)
+    np.testing.assert_allclose(a[8:22, 12:18], 1.0, atol=1e-5)
+    assert np.all(a[:, 32:] == 0)  # no person within the window
+    faint = E + 5.0  # 8.7 grey levels from the plate: under the contrast floor
+    assert np.all(matte_alpha(np.where(fg[..., None], faint, E), E, fg) == 0)
+
+
+def test_halo_ring_keeps_a_part_of_the_plates_luma_but_another_colour():
+    """Lossy-input settings (halo ring): a square of the plate's luma but another colour loses
+    its border ring to the luma test alone, and keeps it with the blend test (halo_alpha)."""
+    E = np.full((60, 80, 3), 128.0)
+    model = fit_background_model([np.clip(np.round(E + n), 0, 255).astype(np.uint8)
+                                  for n in np.random.default_rng(2).normal(0, 1.5, (4, 60, 80, 3))])
+    frame = E.copy()
+    truth = np.zeros((60, 80), bool)
+    truth[15:45, 20:60] = True
+    gray = np.array([0.114, 0.587, 0.299])  # BGR luma weights
+    colour = np.array([200.0, 100.0, 0.0])
+    colour += 128.0 - colour @ gray  # the plate's luma, another chroma
+    frame[truth] = colour
+    frame = np.clip(np.round(frame), 0, 255).astype(np.uint8)
+    alone, _, _ = classify(model, frame, Thresholds(halo_px=2, halo_alpha=0.0))
+    kept, _, _ = classify(model, frame, Thresholds(halo_px=2))
+    assert truth.sum() - alone.sum() > 200 and not np.any(alone & ~truth)  # the ring is gone
+    assert np.array_equal(kept, truth)

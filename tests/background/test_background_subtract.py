@@ -134,15 +134,19 @@ def test_video_input(tmp_path):
     assert json.loads((root / "masks" / "summary.json").read_text())["thresholds"]["halo_px"] == 0  # FFV1 is lossless
     for cam in ("cam0", "cam1"):
         assert _mean_iou(root, cam, ["000000", "000001", "000002"]) >= 0.95
-    # a video of the wrong size is refused before anything is written
-    small = cv2.VideoWriter(str(root / "videos" / "cam1.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 25, (160, 120))
-    for _ in range(3):
-        small.write(np.zeros((120, 160, 3), np.uint8))
-    small.release()
+    # a video of another size is refused before anything is written: of another aspect ratio
+    # by the calibration; of the same, taken as the calibrated images resized, by its plate
     shutil.rmtree(root / "masks")
-    r = run_cli(root)
-    assert r.exit_code == 2 and "cam1.avi" in r.output and "160x120" in r.output
-    assert not (root / "masks").exists()
+    for wh, said in (((160, 100), "camera 'cam1': calibrated at 320x240 but its frames are 160x100"),
+                     ((160, 120), "cam1.png: background is 320x240 but camera 'cam1' is 160x120")):
+        small = cv2.VideoWriter(str(root / "videos" / "cam1.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 25, wh)
+        for _ in range(3):
+            small.write(np.zeros((wh[1], wh[0], 3), np.uint8))
+        small.release()
+        r = run_cli(root)
+        assert r.exit_code == 2 and said in r.output, r.output
+        assert not (root / "masks").exists()
+    assert "warning: " in r.output and "camera 'cam1': calibrated at 320x240, the take's images are 160x120" in r.output
 
 
 # ----------------------------------------------------------------------------- bad input
