@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from scapecap.background.model import Thresholds
-from scapecap.background.subtract import Options, subtract_take
+from scapecap.background.subtract import Options, input_defaults, subtract_take
 from scapecap.background.toy import make_toy_take
 from scapecap.io.files import read_mask
 from scapecap.io.take import Take
@@ -182,8 +182,9 @@ def _bench_synth(root) -> list[dict]:
 
 
 def _bench_jpeg(root, dst, label: str, quality: int = 90) -> list[dict]:
-    """The same take with frames and plates stored as JPEG: mean IoU of both methods, and of
-    horprasert without the halo's blend test (``halo_alpha`` 0)."""
+    """The same take with frames and plates stored as JPEG: mean IoU of both methods with the
+    CLI's settings for lossy input, and of horprasert without the halo's blend test
+    (``halo_alpha`` 0) or with the lossless noise floor."""
     import shutil
 
     import cv2
@@ -194,10 +195,13 @@ def _bench_jpeg(root, dst, label: str, quality: int = 90) -> list[dict]:
         cv2.imwrite(str(p.with_suffix(".jpg")), cv2.imread(str(p)), [cv2.IMWRITE_JPEG_QUALITY, quality])
         p.unlink()
     rows = []
-    for method, what, kw in (("horprasert", "horprasert", {"thresholds": Thresholds(halo_px=2)}),
+    lossy = input_defaults(Take.open(dst))  # as the CLI picks them for JPEG frames
+    for method, what, kw in (("horprasert", "horprasert", {"thresholds": Thresholds(**lossy)}),
                              ("horprasert", "horprasert with --halo-alpha 0 (the luma test alone)",
-                              {"thresholds": Thresholds(halo_px=2, halo_alpha=0.0)}),
-                             ("mog2", "mog2", {})):
+                              {"thresholds": Thresholds(**lossy, halo_alpha=0.0)}),
+                             ("horprasert", "horprasert with the lossless --sigma-floor",
+                              {"thresholds": Thresholds(**{**lossy, "sigma_floor": Thresholds().sigma_floor})}),
+                             ("mog2", "mog2", {"thresholds": Thresholds(**lossy)})):
         _, _, ious = _run(dst, method, 2, **kw)
         rows.append({"name": f"{label}: {what} mean IoU (min camera {min(ious.values()):.4f})",
                      "value": float(np.mean(list(ious.values()))), "unit": "",

@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from scapecap.background.model import Thresholds
-from scapecap.background.subtract import (METHODS, Options, failure_message, lossy_input, subtract_take, summarize,
-                                          write_summary)
+from scapecap.background.subtract import (LOSSY_SIGMA_FLOOR, METHODS, Options, failure_message, input_defaults,
+                                          subtract_take, summarize, write_summary)
 from scapecap.errors import InputError
 from scapecap.io.take import Take
 
@@ -35,7 +35,9 @@ _D = Thresholds()
 @click.option("--shadow-low", type=float, default=_D.shadow_low, show_default=True, help="Darkest brightness ratio still taken as shadow.")
 @click.option("--highlight-high", type=float, default=_D.highlight_high, show_default=True, help="Brightest ratio still taken as highlight.")
 @click.option("--sigma", type=float, default=None, help="Sensor noise std dev, grey levels (default: estimated from the plates).")
-@click.option("--sigma-floor", type=float, default=_D.sigma_floor, show_default=True, help="Lower bound of the noise spread, grey levels.")
+@click.option("--sigma-floor", type=float, default=None,
+              help=f"Lower bound of the noise spread, grey levels (default: {_D.sigma_floor}; {LOSSY_SIGMA_FLOOR} for JPEG "
+                   f"frames and lossy videos, whose compression noise the plates' estimate misses).")
 @click.option("--ncc", type=float, default=_D.ncc, show_default=True, help="Texture correlation below which a shadow candidate is foreground (0: off).")
 @click.option("--cd-local", type=float, default=_D.cd_local, show_default=True,
               help="RMS chromaticity distortion around a shadow candidate above which it is foreground (0: off).")
@@ -67,8 +69,9 @@ def command(take_dir, views, cameras, frames_spec, method, jobs, force, masks_di
 
         jobs = default_jobs()
     take = Take.open(take_dir, calibration=calibration, views=views, cameras=cameras)
-    if halo_px is None:
-        halo_px = 2 if lossy_input(take) else 0
+    defaults = input_defaults(take)
+    halo_px = defaults["halo_px"] if halo_px is None else halo_px
+    sigma_floor = defaults["sigma_floor"] if sigma_floor is None else sigma_floor
     try:
         thresholds = Thresholds(cd=cd, shadow_low=shadow_low, highlight_high=highlight_high, sigma_floor=sigma_floor,
                                 median=median, open_px=open_px, close_px=close_px, max_hole=max_hole,

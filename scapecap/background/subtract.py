@@ -112,6 +112,23 @@ def lossy_input(take: Take) -> bool:
     return False
 
 
+#: Noise floor for lossy input (grey levels): JPEG smooths a plate's sensor noise away (its
+#: estimate falls to the lossless floor, 1.5) while the frame and the plate, compressed apart,
+#: still differ by their quantization noise. JPEG q90 frames and plates of four synthesized takes
+#: measured mask IoU 0.972 / 0.988 / 0.985 / 0.983 at 2.5 against 0.966 / 0.981 / 0.976 / 0.977 at
+#: 1.5 (3.0: 0.970 / 0.987 / 0.985 / 0.984).
+LOSSY_SIGMA_FLOOR = 2.5
+
+
+def input_defaults(take: Take) -> dict:
+    """The :class:`Thresholds` fields whose defaults depend on the take's input: for lossy
+    input (:func:`lossy_input`) ``halo_px`` 2 and ``sigma_floor`` :data:`LOSSY_SIGMA_FLOOR`,
+    else ``halo_px`` 0 and the lossless ``sigma_floor``."""
+    if lossy_input(take):
+        return {"halo_px": 2, "sigma_floor": LOSSY_SIGMA_FLOOR}
+    return {"halo_px": 0, "sigma_floor": Thresholds().sigma_floor}
+
+
 def check_take(take: Take, frames: list[str], options: Options) -> None:
     """Up-front checks before anything is written; InputError naming the camera and file.
 

@@ -287,18 +287,21 @@ def test_truncated_plate_names_file(toy, tmp_path):
     assert not (root / "masks").exists()
 
 
-def test_jpeg_frames_get_the_halo_ring(toy, tmp_path):
+def test_jpeg_frames_get_the_halo_ring_and_the_lossy_noise_floor(toy, tmp_path):
     root = _copy(toy, tmp_path)
+    r = run_cli(root, "-o", tmp_path / "png")
+    s = json.loads((tmp_path / "png" / "summary.json").read_text())
+    assert (s["thresholds"]["halo_px"], s["thresholds"]["sigma_floor"]) == (0, 1.5)
     for p in list((root / "frames").rglob("*.png")) + list((root / "background").glob("*.png")):
         cv2.imwrite(str(p.with_suffix(".jpg")), cv2.imread(str(p)), [cv2.IMWRITE_JPEG_QUALITY, 85])
         p.unlink()
     r = run_cli(root)
     assert r.exit_code == 0, r.output
     s = json.loads((root / "masks" / "summary.json").read_text())
-    assert s["thresholds"]["halo_px"] == 2
+    assert (s["thresholds"]["halo_px"], s["thresholds"]["halo_alpha"], s["thresholds"]["sigma_floor"]) == (2, 0.5, 2.5)
     with_ring = [s["cameras"][c]["iou_mean"] for c in ("cam0", "cam1")]
     assert min(with_ring) >= 0.93  # 320x240 toy, q85; without the ring about 0.79
     r = run_cli(root, "--halo-px", "0", "-o", tmp_path / "noring")
     s0 = json.loads((tmp_path / "noring" / "summary.json").read_text())
-    assert s0["thresholds"]["halo_px"] == 0
+    assert (s0["thresholds"]["halo_px"], s0["thresholds"]["sigma_floor"]) == (0, 2.5)
     assert np.mean(with_ring) > np.mean([s0["cameras"][c]["iou_mean"] for c in ("cam0", "cam1")]) + 0.05
