@@ -240,7 +240,7 @@ def read_calibration_yaml(path, size_lookup=None, present=None) -> tuple[list[Ca
     and 3 numbers as R's Rodrigues vector; ``t`` may be a column; a camera may instead be given
     as a 3x4 projection matrix, a world -> camera or camera -> world matrix, or R and the camera
     centre (:func:`_pose_fields`); ``dist`` may be missing (none); ``units`` may be missing
-    (millimetres are detected as in the TOML reader); and ``image_size`` may be missing when
+    (centimetres or millimetres are detected as in the TOML reader); and ``image_size`` may be missing when
     ``size_lookup(name) -> (w, h)`` gives it (the take's frames). With ``present`` (the camera
     names of the take's folders), a mapping's key names a camera whose ``name`` the take lacks
     (:func:`_pick_name`).

@@ -103,7 +103,7 @@ def fit_to_frames(calib_path, cameras: list[Camera], frames_wh: list) -> list[Ca
         (w, h), (cw, ch) = wh, camera.size_wh
         sx, sy = w / cw, h / ch
         if max(abs(w - sy * cw), abs(h - sx * ch)) > RESIZE_TOL_PX:
-            raise InputError(f"{calib_path}: camera '{camera.name}': calibrated at {cw}x{ch} but its frames are "
+            raise InputError(f"{calib_path}: camera '{camera.name}': calibrated at {cw}x{ch} but the take's images are "
                              f"{w}x{h} (another aspect ratio, so not the same image resized)")
         resized.setdefault((cw, ch, w, h), []).append(camera.name)
         out.append(camera.resized((w, h)))

@@ -137,7 +137,7 @@ def test_video_input(tmp_path):
     # a video of another size is refused before anything is written: of another aspect ratio
     # by the calibration; of the same, taken as the calibrated images resized, by its plate
     shutil.rmtree(root / "masks")
-    for wh, said in (((160, 100), "camera 'cam1': calibrated at 320x240 but its frames are 160x100"),
+    for wh, said in (((160, 100), "camera 'cam1': calibrated at 320x240 but the take's images are 160x100"),
                      ((160, 120), "cam1.png: background is 320x240 but camera 'cam1' is 160x120")):
         small = cv2.VideoWriter(str(root / "videos" / "cam1.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 25, wh)
         for _ in range(3):

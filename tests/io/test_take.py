@@ -171,7 +171,7 @@ def test_frames_of_the_calibrated_images_resized(tmp_path):
 def test_frames_of_another_aspect_ratio_than_the_calibration(tmp_path):
     root = make_take(tmp_path / "t")
     write_calibration(root / "calibration.yaml", [c.resized((2 * W, 2 * H + 6)) for c in cameras()])
-    with pytest.raises(InputError, match=r"calibration.yaml: camera 'cam2': calibrated at 128x102 but its frames are "
+    with pytest.raises(InputError, match=r"calibration.yaml: camera 'cam2': calibrated at 128x102 but the take's images are "
                                          r"64x48 \(another aspect ratio"):
         Take.open(root)
 
