@@ -59,10 +59,17 @@ def _check_names(path, cameras):
 
 # ---------------------------------------------------------------------------- scapecap yaml
 def _size(path, where, entry, key, name, size_lookup):
-    """``entry[key]``, or when it is missing ``size_lookup(name)`` (the frames' size), if given."""
+    """``entry[key]`` (a mapping of ``width``/``w`` and ``height``/``h`` is read as [w, h]), or
+    when it is missing ``size_lookup(name)`` (the frames' size), if given."""
     if isinstance(entry, dict) and key not in entry and size_lookup is not None:
         return size_lookup(name)
-    return _field(path, where, entry, key)
+    size = _field(path, where, entry, key)
+    if isinstance(size, dict):
+        w, h = _first(size, ("width", "w")), _first(size, ("height", "h"))
+        if w[0] is None or h[0] is None:
+            raise InputError(f"{path}: {where}: {key}: expected [width, height] or a mapping of width and height")
+        size = [w[1], h[1]]
+    return size
 
 
 #: Other names of the scapecap format's camera fields, as other tools write them (first found wins).
@@ -450,12 +457,13 @@ def read_calibration_easymocap(intri_path, extri_path=None, size_lookup=None) ->
 
     EasyMocap files do not store image sizes: ``size_lookup(name) -> (w, h)`` provides them
     (a take reads them from its frames); otherwise ``H_<name>``/``W_<name>`` keys are used when present.
+    Translations in centimetres or millimetres are detected (:func:`_detect_units`).
     """
     intri_path = Path(intri_path)
     extri_path = Path(extri_path) if extri_path is not None else intri_path.with_name("extri.yml")
     fi, fe = _fs_open(intri_path), _fs_open(extri_path)
     names = _fs_names(intri_path, fi)
-    cameras = []
+    raw = []
     for name in names:
         K = _fs_mat(intri_path, fi, f"K_{name}", (3, 3))
         dist = _fs_mat(intri_path, fi, f"dist_{name}").ravel()
@@ -472,7 +480,10 @@ def read_calibration_easymocap(intri_path, extri_path=None, size_lookup=None) ->
             size = size_lookup(name)
         else:
             raise InputError(f"{intri_path}: camera '{name}': image size unknown (EasyMocap files need the take's frames)")
-        cameras.append(_camera(intri_path, f"camera '{name}'", name=name, size_wh=size, K=K, dist=dist, R=R, t=t))
+        raw.append((f"camera '{name}'", name, size, K, dist, R, t))
+    scale = UNIT_SCALES[_detect_units(raw)]  # EasyMocap writes metres; other tools' FileStorage files may not
+    cameras = [_camera(intri_path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
+               for (where, name, size, K, dist, R, t) in raw]
     _check_names(intri_path, cameras)
     return cameras, {}
 

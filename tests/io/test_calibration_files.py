@@ -481,3 +481,21 @@ def test_opencv_storage_xml(tmp_path):
     (tmp_path / "other.xml").write_text("<cameras/>")
     with pytest.raises(InputError, match="other.xml: unknown calibration format"):
         read_calibration(tmp_path / "other.xml")
+
+
+def test_image_size_as_a_mapping_and_easymocap_in_millimetres(tmp_path):
+    import json
+
+    cams = rig()
+    doc = {"cameras": [{"name": c.name, "image_size": {"width": c.width, "height": c.height}, "K": c.K.tolist(),
+                        "dist": c.dist.tolist(), "R": c.R.tolist(), "t": c.t.tolist()} for c in cams]}
+    (tmp_path / "calibration.json").write_text(json.dumps(doc))
+    _assert_cameras_close(read_calibration(tmp_path / "calibration.json"), cams)
+    doc["cameras"][0]["image_size"] = {"width": 640}
+    (tmp_path / "calibration.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="camera 'cam2': image_size: expected"):
+        read_calibration(tmp_path / "calibration.json")
+    in_mm = [c.replace(t=1000 * c.t) for c in cams]
+    _write_storage(tmp_path / "intri.yml", in_mm, extrinsics=False)
+    _write_storage(tmp_path / "extri.yml", in_mm, intrinsics=False)
+    _assert_cameras_close(read_calibration(tmp_path / "intri.yml"), cams)
