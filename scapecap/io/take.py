@@ -8,6 +8,7 @@ calibration's order.
 
 from __future__ import annotations
 
+import re
 import struct
 import warnings
 from dataclasses import dataclass, field
@@ -217,6 +218,7 @@ class Take:
                 continue
             if require_frames:
                 raise InputError(f"{root}: camera '{name}': no frames/{name}/ folder and no videos/{name}.mp4")
+        frame_files = _numbered_alike(frame_files)
         take = cls(root, calib_path, cams, [], frame_files, videos)
         take.frame_names = take._consistent_frames(require_frames)
         if require_frames and not take.frame_names:
@@ -343,6 +345,34 @@ class Take:
         for cap, _ in self._captures.values():
             cap.release()
         self._captures.clear()
+
+
+def _numbered_alike(frame_files: dict) -> dict:
+    """``{cam: {frame: Path}}`` with the frames renamed by their number when the cameras name
+    their files differently but number them alike (``cam0_0001.png`` and ``cam1_0001.png``;
+    ``img001.png`` and ``0001.png``): each file's last group of digits, zero-padded to the widest
+    such group, names its frame. Unchanged when the cameras' names agree already, or when some
+    file has no number, two files of a camera share one, or the cameras' numbers differ."""
+    sets = [set(files) for files in frame_files.values()]
+    if len(sets) < 2 or all(x == sets[0] for x in sets):
+        return frame_files
+    numbered = {}
+    for cam, files in frame_files.items():
+        nums = {}
+        for stem, path in files.items():
+            m = _LAST_NUMBER.search(stem)
+            if m is None or int(m.group(1)) in nums:
+                return frame_files
+            nums[int(m.group(1))] = (m.group(1), path)
+        numbered[cam] = nums
+    keys = [set(n) for n in numbered.values()]
+    if not all(k == keys[0] for k in keys):
+        return frame_files
+    width = max(len(d) for nums in numbered.values() for d, _ in nums.values())
+    return {cam: {f"{i:0{width}d}": path for i, (_, path) in nums.items()} for cam, nums in numbered.items()}
+
+
+_LAST_NUMBER = re.compile(r"(\d+)\D*$")
 
 
 def _find_video(videos_dir: Path, name: str):

@@ -226,3 +226,16 @@ def test_toml_sections_name_the_cameras_when_the_take_uses_their_keys(tmp_path, 
     assert take.camera_names == use
     for got, want in zip(take.cameras, cameras()):
         np.testing.assert_allclose(got.R, want.R, atol=1e-9)
+
+
+def test_cameras_that_name_their_files_differently_but_number_them_alike(tmp_path):
+    root = make_take(tmp_path / "t", frames=())
+    for c in NAMES:
+        for k in (1, 2, 10):
+            write_image(root / "frames" / c / f"{c}_{k:04d}.png", np.full((H, W, 3), k, np.uint8))
+    take = Take.open(root)
+    assert take.frame_names == ["0001", "0002", "0010"]
+    assert take.read_frame("cam10", "0010")[0, 0, 0] == 10
+    (root / "frames" / "cam1" / "cam1_0010.png").rename(root / "frames" / "cam1" / "cam1_0011.png")
+    with pytest.raises(InputError, match="have different frames"):
+        Take.open(root)
