@@ -294,14 +294,16 @@ class Take:
     def plate_files(self, cam: str) -> tuple[Path | None, list[Path]]:
         """Clean plates of camera ``cam``: (the ``background/`` folder they are in, the files).
 
-        Every image in ``background/<cam>/``, or ``background/<cam>.<ext>``, in the take folder
-        or else the nearest parent folder that has one for this camera (one set of plates may
-        serve a session's takes, like a calibration). ``(None, [])`` when there is none.
+        Every image in ``background/<cam>/``, or ``background/<cam>.<ext>``, or a video
+        ``background/<cam>.mp4`` (any of ``VIDEO_SUFFIXES``: a clean-plate recording), in the take
+        folder or else the nearest parent folder that has one for this camera (one set of plates
+        may serve a session's takes, like a calibration). ``(None, [])`` when there is none.
         """
         for folder in [self.root, *self.root.resolve().parents]:
             bdir = folder / "background"
             files = list_images(bdir / cam) if (bdir / cam).is_dir() else []
             files = files or [bdir / f"{cam}{s}" for s in IMAGE_SUFFIXES if (bdir / f"{cam}{s}").is_file()][:1]
+            files = files or [v for v in [_find_video(bdir, cam)] if v is not None]
             if files:
                 return bdir, files
         return None, []
@@ -311,15 +313,15 @@ class Take:
         files = self.plate_files(cam)[1]
         if not files:
             raise InputError(f"{self.root / 'background'}: no clean plate for camera '{cam}' (expected "
-                             f"background/{cam}.png or background/{cam}/, in the take or a parent folder; "
+                             f"background/{cam}.png, background/{cam}/ or background/{cam}.mp4, in the take or a parent folder; "
                              f"subtract-background --method mog2 needs none)")
         w, h = self.camera(cam).size_wh
         plates = []
         for p in files:
-            img = read_image(p)
-            if img.shape[:2] != (h, w):
-                raise InputError(f"{p}: background is {img.shape[1]}x{img.shape[0]} but camera '{cam}' is {w}x{h}")
-            plates.append(img)
+            for img in (_video_plates(p) if p.suffix.lower() in VIDEO_SUFFIXES else [read_image(p)]):
+                if img.shape[:2] != (h, w):
+                    raise InputError(f"{p}: background is {img.shape[1]}x{img.shape[0]} but camera '{cam}' is {w}x{h}")
+                plates.append(img)
         return plates
 
     # ------------------------------------------------------------------ masks
@@ -381,6 +383,36 @@ def _find_video(videos_dir: Path, name: str):
         if p.is_file():
             return p
     return None
+
+
+#: Frames read, evenly spaced, from a clean-plate video (more add little to the per-pixel
+#: mean and spread, and cost reading time).
+PLATE_VIDEO_FRAMES = 16
+
+
+def _video_plates(path) -> list[np.ndarray]:
+    """Up to :data:`PLATE_VIDEO_FRAMES` frames spread evenly over a clean-plate video (the first
+    ones when its length is unknown), (H, W, 3) uint8 BGR each; InputError naming the file when
+    it holds none."""
+    n = _video_length(path)
+    if n > 0:
+        want = set(np.linspace(0, n - 1, min(PLATE_VIDEO_FRAMES, n)).round().astype(int).tolist())
+    else:
+        want = set(range(PLATE_VIDEO_FRAMES))
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        for i in range(max(want) + 1):  # decoded in order: seeking is not exact in every codec
+            ok, img = cap.read()
+            if not ok:
+                break
+            if i in want:
+                frames.append(img)
+    finally:
+        cap.release()
+    if not frames:
+        raise InputError(f"{path}: no frames could be read from the clean-plate video")
+    return frames
 
 
 def _video_length(path) -> int:

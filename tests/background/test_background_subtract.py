@@ -305,3 +305,27 @@ def test_jpeg_frames_get_the_halo_ring_and_the_lossy_noise_floor(toy, tmp_path):
     s0 = json.loads((tmp_path / "noring" / "summary.json").read_text())
     assert (s0["thresholds"]["halo_px"], s0["thresholds"]["sigma_floor"]) == (0, 2.5)
     assert np.mean(with_ring) > np.mean([s0["cameras"][c]["iou_mean"] for c in ("cam0", "cam1")]) + 0.05
+
+
+def test_a_clean_plate_video(toy, tmp_path):
+    """background/<cam>.avi (a clean-plate recording) serves as the plates: the masks are as good
+    as with the plate image."""
+    root = _copy(toy, tmp_path)
+    for cam in ("cam0", "cam1"):
+        plate = cv2.imread(str(root / "background" / f"{cam}.png"))
+        video = cv2.VideoWriter(str(root / "background" / f"{cam}.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 25,
+                                (plate.shape[1], plate.shape[0]))
+        if not video.isOpened():
+            pytest.skip("this OpenCV build cannot write FFV1 videos")
+        rng = np.random.default_rng(5)
+        for _ in range(20):
+            video.write(np.clip(plate + rng.normal(0, 1.0, plate.shape), 0, 255).astype(np.uint8))
+        video.release()
+        (root / "background" / f"{cam}.png").unlink()
+    take = Take.open(root)
+    assert [p.name for p in take.plate_files("cam1")[1]] == ["cam1.avi"]
+    assert len(take.background_plates("cam1")) == 16
+    r = run_cli(root)
+    assert r.exit_code == 0, r.output
+    for cam in ("cam0", "cam1"):
+        assert _mean_iou(root, cam, ["000000", "000001", "000002"]) >= 0.95
