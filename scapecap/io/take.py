@@ -237,16 +237,20 @@ class Take:
                 sets[name] = [p.stem for p in list_images(mdir)] if mdir.is_dir() else []
         if not sets:
             return []
-        first_cam = next(iter(sets))
-        ref = set(sets[first_cam])
-        for name, frames in sets.items():
-            s = set(frames)
-            if s != ref:
-                diff = sorted(ref ^ s, key=natural_key)
-                raise InputError(
-                    f"{self.root}: camera '{name}' and camera '{first_cam}' have different frames (e.g. '{diff[0]}')"
-                )
-        return sorted(ref, key=natural_key)
+        common = set.intersection(*(set(v) for v in sets.values()))
+        extra = {name: sorted(set(v) - common, key=natural_key) for name, v in sets.items()}
+        extra = {name: v for name, v in extra.items() if v}
+        if extra and not common:
+            first_cam = next(iter(sets))
+            other = next(n for n in sets if n != first_cam)
+            diff = sorted(set(sets[first_cam]) ^ set(sets[other]), key=natural_key)
+            raise InputError(f"{self.root}: camera '{other}' and camera '{first_cam}' have no frame in common "
+                             f"(e.g. '{diff[0]}')")
+        if extra:  # a dropped frame, or videos a frame or two longer than the others
+            said = "; ".join(f"camera '{n}' has {len(v)} the others lack (e.g. '{v[0]}')" for n, v in extra.items())
+            warnings.warn(InputWarning(f"{self.root}: the cameras have different frames: {said}; using the "
+                                       f"{len(common)} frames all cameras have"), stacklevel=3)
+        return sorted(common, key=natural_key)
 
     # ------------------------------------------------------------------ frames
     def select_frames(self, spec: str | None) -> list[str]:
@@ -353,10 +357,10 @@ def _numbered_alike(frame_files: dict) -> dict:
     """``{cam: {frame: Path}}`` with the frames renamed by their number when the cameras name
     their files differently but number them alike (``cam0_0001.png`` and ``cam1_0001.png``;
     ``img001.png`` and ``0001.png``): each file's last group of digits, zero-padded to the widest
-    such group, names its frame. Unchanged when the cameras' names agree already, or when some
-    file has no number, two files of a camera share one, or the cameras' numbers differ."""
+    such group, names its frame. Unchanged when the cameras share any file name, or when some
+    file has no number, two files of a camera share one, or the cameras share no number."""
     sets = [set(files) for files in frame_files.values()]
-    if len(sets) < 2 or all(x == sets[0] for x in sets):
+    if len(sets) < 2 or set.intersection(*sets):
         return frame_files
     numbered = {}
     for cam, files in frame_files.items():
@@ -367,8 +371,7 @@ def _numbered_alike(frame_files: dict) -> dict:
                 return frame_files
             nums[int(m.group(1))] = (m.group(1), path)
         numbered[cam] = nums
-    keys = [set(n) for n in numbered.values()]
-    if not all(k == keys[0] for k in keys):
+    if not set.intersection(*(set(n) for n in numbered.values())):
         return frame_files
     width = max(len(d) for nums in numbered.values() for d, _ in nums.values())
     return {cam: {f"{i:0{width}d}": path for i, (_, path) in nums.items()} for cam, nums in numbered.items()}

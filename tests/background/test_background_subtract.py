@@ -218,10 +218,14 @@ def test_frame_size_differs(toy, tmp_path):
 
 
 def test_different_frame_sets(toy, tmp_path):
+    """A frame one camera lacks is left out with one warning line; the others get masks."""
     root = _copy(toy, tmp_path)
     (root / "frames" / "cam1" / "000002.png").unlink()
     r = run_cli(root)
-    assert r.exit_code == 2 and "cam1" in r.output and "000002" in r.output
+    assert r.exit_code == 0, r.output
+    assert "warning: " in r.output and "camera 'cam0' has 1 the others lack (e.g. '000002')" in r.output
+    for cam in ("cam0", "cam1"):
+        assert sorted(p.name for p in (root / "masks" / cam).glob("*.png")) == ["000000.png", "000001.png"]
 
 
 def test_truncated_frame_nothing_written_for_it(toy, tmp_path):

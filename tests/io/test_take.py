@@ -57,9 +57,20 @@ def test_missing_camera_folder(tmp_path):
 
 
 def test_inconsistent_frames(tmp_path):
+    """A frame one camera dropped: the frames all cameras have, with one warning naming it."""
+    from scapecap.errors import InputWarning
+
     root = make_take(tmp_path / "t")
     (root / "frames" / "cam10" / "000001.png").unlink()
-    with pytest.raises(InputError, match=r"camera 'cam10' and camera 'cam2' have different frames \(e.g. '000001'\)"):
+    with pytest.warns(InputWarning) as said:
+        take = Take.open(root)
+    assert take.frame_names == ["000000", "000002", "000010"]
+    assert [str(w.message) for w in said] == [
+        f"{root}: the cameras have different frames: camera 'cam2' has 1 the others lack (e.g. '000001'); "
+        f"camera 'cam1' has 1 the others lack (e.g. '000001'); using the 3 frames all cameras have"]
+    for f in ("000000", "000002", "000010"):
+        (root / "frames" / "cam10" / f"{f}.png").rename(root / "frames" / "cam10" / f"1{f}.png")
+    with pytest.raises(InputError, match=r"camera 'cam10' and camera 'cam2' have no frame in common"):
         Take.open(root)
 
 
@@ -229,6 +240,8 @@ def test_toml_sections_name_the_cameras_when_the_take_uses_their_keys(tmp_path, 
 
 
 def test_cameras_that_name_their_files_differently_but_number_them_alike(tmp_path):
+    from scapecap.errors import InputWarning
+
     root = make_take(tmp_path / "t", frames=())
     for c in NAMES:
         for k in (1, 2, 10):
@@ -237,5 +250,9 @@ def test_cameras_that_name_their_files_differently_but_number_them_alike(tmp_pat
     assert take.frame_names == ["0001", "0002", "0010"]
     assert take.read_frame("cam10", "0010")[0, 0, 0] == 10
     (root / "frames" / "cam1" / "cam1_0010.png").rename(root / "frames" / "cam1" / "cam1_0011.png")
-    with pytest.raises(InputError, match="have different frames"):
+    with pytest.warns(InputWarning, match="camera 'cam1' has 1 the others lack \\(e.g. '0011'\\)"):
+        assert Take.open(root).frame_names == ["0001", "0002"]
+    for k in (1, 2, 11):
+        (root / "frames" / "cam1" / f"cam1_{k:04d}.png").rename(root / "frames" / "cam1" / f"cam1_{k + 20:04d}.png")
+    with pytest.raises(InputError, match="have no frame in common"):  # the names differ, and the numbers too
         Take.open(root)
