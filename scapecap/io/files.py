@@ -132,8 +132,10 @@ def read_image(path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
 
 
 def read_mask(path) -> np.ndarray:
-    """A binary mask PNG -> (H, W) bool."""
-    return read_image(path, cv2.IMREAD_GRAYSCALE) > 127
+    """A binary mask image -> (H, W) bool: grey above 127, or, in a mask whose values are only
+    0 and 1 (as label images and some tools write them), 1."""
+    grey = read_image(path, cv2.IMREAD_GRAYSCALE)
+    return grey > (127 if grey.max() > 1 else 0)
 
 
 def natural_key(name: str):

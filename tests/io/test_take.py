@@ -256,3 +256,15 @@ def test_cameras_that_name_their_files_differently_but_number_them_alike(tmp_pat
         (root / "frames" / "cam1" / f"cam1_{k:04d}.png").rename(root / "frames" / "cam1" / f"cam1_{k + 20:04d}.png")
     with pytest.raises(InputError, match="have no frame in common"):  # the names differ, and the numbers too
         Take.open(root)
+
+
+def test_read_mask_of_0_255_and_of_0_1(tmp_path):
+    from scapecap.io.files import read_mask
+
+    m = np.zeros((H, W), np.uint8)
+    m[10:20, 5:30] = 1
+    write_image(tmp_path / "01.png", m)
+    write_image(tmp_path / "0255.png", 255 * m)
+    write_image(tmp_path / "grey.png", 100 * m)  # 0/100: under half grey, background
+    assert read_mask(tmp_path / "01.png").sum() == read_mask(tmp_path / "0255.png").sum() == 250
+    assert read_mask(tmp_path / "grey.png").sum() == 0
