@@ -12,8 +12,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-#: Distortion vector lengths accepted (OpenCV: k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4]]]).
-DIST_LENGTHS = (0, 4, 5, 8, 12)
+#: Distortion vector lengths accepted (OpenCV: k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4]]]; also
+#: k1 alone or k1 k2, radial only, as simpler tools write them; and 14, OpenCV's tilted-sensor
+#: model, when its two tilt angles are 0).
+DIST_LENGTHS = (0, 1, 2, 4, 5, 8, 12, 14)
 #: Tolerance on ``R @ R.T == I`` and ``det(R) == 1``.
 ORTHONORMAL_TOL = 1e-6
 
@@ -40,7 +42,7 @@ class Camera:
     K : (3, 3) float64
         Intrinsic matrix, pixels.
     dist : (D,) float64
-        OpenCV distortion coefficients, D in ``DIST_LENGTHS`` (stored padded to at least 5).
+        OpenCV distortion coefficients, D in ``DIST_LENGTHS`` (stored padded to at least 5; 14 stored as 12).
     R : (3, 3) float64
         World -> camera rotation (orthonormal, det +1).
     t : (3,) float64
@@ -68,6 +70,10 @@ class Camera:
             raise ValueError(f"dist must have one of {DIST_LENGTHS} coefficients; got {dist.size}")
         if not np.all(np.isfinite(dist)):
             raise ValueError("dist contains NaN or infinite values")
+        if dist.size == 14:
+            if np.any(dist[12:] != 0):
+                raise ValueError("dist: the tilted-sensor model (14 coefficients with tilt angles) is not supported")
+            dist = dist[:12]
         if dist.size < 5:
             dist = np.concatenate([dist, np.zeros(5 - dist.size)])
         R = _as_matrix(self.R, (3, 3), "R")

@@ -8,10 +8,13 @@ from scapecap.geometry.camera import Camera, intrinsics, look_at
 
 DISTS = {
     0: [],
+    1: [-0.2],  # radial only: k1, or k1 k2
+    2: [-0.2, 0.05],
     4: [-0.2, 0.05, 0.001, -0.002],
     5: [-0.2, 0.05, 0.001, -0.002, 0.01],
     8: [0.1, -0.05, 0.001, -0.002, 0.01, 0.3, -0.02, 0.01],
     12: [0.1, -0.05, 0.001, -0.002, 0.01, 0.3, -0.02, 0.01, 0.001, -0.002, 0.0015, 0.0005],
+    14: [0.1, -0.05, 0.001, -0.002, 0.01, 0.3, -0.02, 0.01, 0.001, -0.002, 0.0015, 0.0005, 0.0, 0.0],
 }
 
 
@@ -35,7 +38,7 @@ def test_project_equals_opencv(n):
     cam = make_camera(DISTS[n])
     X = points_in_view(cam)
     rvec = cv2.Rodrigues(cam.R)[0]
-    d = np.asarray(DISTS[n], float) if n else None
+    d = np.pad(np.asarray(DISTS[n], float), (0, max(0, 4 - n))) if n else None  # OpenCV takes 4 or more
     ref = cv2.projectPoints(X, rvec, cam.t, cam.K, d)[0].reshape(-1, 2)
     np.testing.assert_allclose(cam.project(X), ref, atol=1e-6)
     ideal = cv2.projectPoints(X, rvec, cam.t, cam.K, None)[0].reshape(-1, 2)
@@ -140,6 +143,8 @@ def test_immutable_and_replace():
     (dict(K=np.eye(3)[:, :2]), r"K must be \(3, 3\)"),
     (dict(K=[[0, 0, 1], [0, 1, 1], [0, 0, 1]]), "fx, fy > 0"),
     (dict(dist=[0.1] * 6), "dist must have one of"),
+    (dict(dist=[0.1] * 3), "dist must have one of"),
+    (dict(dist=[0.0] * 12 + [0.01, 0.0]), "tilted-sensor model"),
     (dict(dist=[np.nan] * 5), "dist contains NaN"),
     (dict(R=np.diag([1.0, 1.0, 1.1])), "R is not a rotation"),
     (dict(R=np.diag([1.0, 1.0, -1.0])), "R is not a rotation"),
