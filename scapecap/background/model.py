@@ -63,7 +63,8 @@ class Thresholds:
     bg_band : float
         ``|alpha - 1| <= bg_band`` is plain background (only for the shadow/highlight labels).
     sigma_floor : float
-        Lower bound of the per-channel noise spread, 8-bit grey levels.
+        Lower bound of the per-channel noise spread, 8-bit grey levels. The CLI raises it for
+        lossy input (:data:`scapecap.background.subtract.LOSSY_SIGMA_FLOOR`).
     median : int
         Side of the median filter applied to the raw foreground (odd, pixels; 1 = none).
     open_px : int

@@ -169,15 +169,14 @@ def _init_worker(args):
     global _WORKER
     import os
     import signal
+    import warnings
+
+    from scapecap.errors import InputWarning
 
     # a Ctrl-C reaches the whole process group: the parent's pool stops the workers (with its
     # traceback each, half printed, otherwise)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import warnings
-
-    from scapecap.errors import InputWarning
-
     warnings.simplefilter("ignore", InputWarning)  # the parent opened the same take and said it
     _WORKER = FrameFitter(*args)
 

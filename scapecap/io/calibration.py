@@ -275,13 +275,17 @@ def read_calibration_yaml(path, size_lookup=None, present=None) -> tuple[list[Ca
         size = _size(path, where, e, "image_size", str(name), size_lookup)
         raw.append((where, str(name), size, K, _num(path, where, "dist", e.get("dist", [0, 0, 0, 0, 0])), R,
                     _num(path, where, "t", t)))
-    if units is None:
-        units = _detect_units(raw)
-    scale = UNIT_SCALES[units]
+    return _cameras(path, raw, units), dict(doc.get("metadata") or {})
+
+
+def _cameras(path, raw, units: str | None) -> list[Camera]:
+    """The cameras of a file's ``raw`` entries ``(where, name, size, K, dist, R, t)`` (t in file
+    units: ``units``, or None to detect them, :func:`_detect_units`), names checked."""
+    scale = UNIT_SCALES[units if units is not None else _detect_units(raw)]
     cameras = [_camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
                for (where, name, size, K, dist, R, t) in raw]
     _check_names(path, cameras)
-    return cameras, dict(doc.get("metadata") or {})
+    return cameras
 
 
 def _detect_units(raw) -> str:
@@ -364,15 +368,7 @@ def read_calibration_toml(path, units: str | None = None, size_lookup=None, pres
         else:
             R = cv2.Rodrigues(rvec)[0]
         raw.append((where, name, size, K, dist, R, tvec))
-    if units is None:
-        units = _detect_units(raw)
-    scale = UNIT_SCALES[units]
-    cameras = [
-        _camera(path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
-        for (where, name, size, K, dist, R, t) in raw
-    ]
-    _check_names(path, cameras)
-    return cameras, dict(doc.get("metadata") or {})
+    return _cameras(path, raw, units), dict(doc.get("metadata") or {})
 
 
 def _toml_value(v) -> str:
@@ -481,11 +477,8 @@ def read_calibration_easymocap(intri_path, extri_path=None, size_lookup=None) ->
         else:
             raise InputError(f"{intri_path}: camera '{name}': image size unknown (EasyMocap files need the take's frames)")
         raw.append((f"camera '{name}'", name, size, K, dist, R, t))
-    scale = UNIT_SCALES[_detect_units(raw)]  # EasyMocap writes metres; other tools' FileStorage files may not
-    cameras = [_camera(intri_path, where, name=name, size_wh=size, K=K, dist=dist, R=R, t=t * scale)
-               for (where, name, size, K, dist, R, t) in raw]
-    _check_names(intri_path, cameras)
-    return cameras, {}
+    # EasyMocap writes metres; other tools' FileStorage files may not
+    return _cameras(intri_path, raw, None), {}
 
 
 def _fs_write(path, write):

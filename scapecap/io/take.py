@@ -184,8 +184,15 @@ class Take:
         calib_path = Path(calibration) if calibration else find_calibration(root)
         frames_dir, videos_dir = root / "frames", root / "videos"
 
+        seen = {}  # camera -> its frames' (w, h) or None: each camera's first frame is read once
+
+        def frames_size(name):
+            if name not in seen:
+                seen[name] = _images_size(name, frames_dir, videos_dir)
+            return seen[name]
+
         def size_lookup(name):
-            wh = _images_size(name, frames_dir, videos_dir)
+            wh = frames_size(name)
             if wh is None:
                 raise InputError(f"{calib_path}: camera '{name}': image size unknown (no frames/{name}/)")
             return wh
@@ -198,8 +205,8 @@ class Take:
         chosen = parse_camera_selection(names, views, cameras)
         cams = [c for n in chosen for c in all_cams if c.name == n]
         # the images' size: the frames', else (a take of masks only) the masks'
-        sizes = [_images_size(c.name, frames_dir, videos_dir) or _images_size(c.name, root / "masks") for c in cams]
-        cams = fit_to_frames(calib_path, cams, sizes)
+        cams = fit_to_frames(calib_path, cams, [frames_size(c.name) or _images_size(c.name, root / "masks")
+                                                for c in cams])
 
         frame_files, videos = {}, {}
         if frames_dir.is_dir():

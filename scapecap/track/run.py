@@ -144,8 +144,9 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
 
     tracker = Tracker(take.cameras, settings, backend=backend)
     tracker.on_status = status
-    if min(int(jobs), settings.initial_searches) > 1:
-        InitPool(tracker, min(int(jobs), settings.initial_searches))
+    workers = min(int(jobs), settings.initial_searches)  # more would have nothing to run
+    if workers > 1:
+        InitPool(tracker, workers)
     records = []
     report = SilhouetteRenderer(take.cameras, tracker.body.faces, scale=1.0, backend=backend)
     t0 = time.perf_counter()
