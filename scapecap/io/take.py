@@ -23,8 +23,6 @@ from scapecap.io.calibration import find_calibration, read_calibration
 from scapecap.io.files import IMAGE_SUFFIXES, list_images, natural_key, read_image, read_mask
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
-#: A camera further than this below z = 0 (meters) means the calibration's floor is elsewhere.
-CAMERA_BELOW_FLOOR_M = 0.1
 
 
 def image_header_wh(path) -> tuple[int, int] | None:
@@ -132,19 +130,19 @@ class Take:
         return [c.name for c in self.cameras]
 
     def require_z_up(self) -> None:
-        """Raise InputError when the calibration's world is not scapecap's (DESIGN.md): +Z up
-        and no camera more than :data:`CAMERA_BELOW_FLOOR_M` below the floor z = 0. The message
-        names the command that writes a calibration in that world.
+        """Raise InputError when the calibration's world is not +Z up (DESIGN.md). The message
+        names the command that writes a calibration in scapecap's world.
 
         Up is judged only where the rig is confidently one of upright cameras
         (:func:`scapecap.geometry.world.upright_up`: more than ``Z_UP_MAX_DEG`` from +Z is
-        refused); cameras on their side, a mix, or one camera are let through on up."""
+        refused); cameras on their side, a mix, or one camera are let through. A floor away from
+        z = 0 is let through too: the tracker finds it (:mod:`scapecap.track.run`), and the later
+        stages do not assume it."""
         from scapecap.geometry.world import Z_UP_MAX_DEG, angle_deg, nearest_axis, upright_up
 
         up = upright_up(self.cameras)
         deg = 0.0 if up is None else angle_deg(up, (0.0, 0.0, 1.0))
-        low = min(self.cameras, key=lambda c: c.center[2])
-        if deg <= Z_UP_MAX_DEG and low.center[2] >= -CAMERA_BELOW_FLOOR_M:
+        if deg <= Z_UP_MAX_DEG:
             return
         src = self.calibration_path
         try:  # name it as the take was named (relative or not)
@@ -156,10 +154,7 @@ class Take:
         if src.resolve() == dst.resolve():
             src = src.with_name("calibration.source.yaml")
             hint = f"rename it to {src.name}, then "
-        if deg > Z_UP_MAX_DEG:
-            what = f"the world is not +Z up (the cameras' up is nearest {nearest_axis(up)}, {deg:.0f} deg from +Z)"
-        else:
-            what = f"the floor is not at z = 0 (camera '{low.name}' is {-low.center[2]:.2f} m below it)"
+        what = f"the world is not +Z up (the cameras' up is nearest {nearest_axis(up)}, {deg:.0f} deg from +Z)"
         raise InputError(
             f"{self.calibration_path}: {what}; {hint}write a calibration in scapecap's world with "
             f"`scapecap convert-calibration {src} {dst} --up auto --floor-from {self.root}` (after subtract-background)")

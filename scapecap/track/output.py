@@ -6,6 +6,7 @@
     kind: cylinder_track
     take, cameras (names, calibration order), seed, settings {...}
     body: {scale, width, height_m, joints_rest, named_rest}  # the cylinder body fitted to the subject
+    floor_z: the floor's z (meters) where it is not at 0 (scapecap.track.run), else 0
     pose_names: [35 names]  joint_names: [15 names]
     frames: [ {frame, pose (35, radians), translation (3, meters), joints {name: [x, y, z]},
                cost, precision, recall, views [camera names used], initialized, reinitialized,
@@ -16,7 +17,8 @@ over the views used, at full image resolution. ``initialized``: the frame was st
 automatic initialization (or ``--init``); ``lost``: the track was lost in this frame (the cost
 jumped or the pelvis left the visual hull) and re-initialized (``reinitialized``), or the frame
 could not be tracked at all (``skipped``: no usable view or no visual hull; pose, translation
-and joints are then null). ``views``: cameras whose masks were used.
+and joints are then null). ``views``: cameras whose masks were used. Positions are in the
+calibration's world; ``hull_height`` is the hull's top above the floor.
 """
 
 from __future__ import annotations
@@ -60,8 +62,23 @@ def frame_record(body, result, precision_recall=None) -> dict:
     return rec
 
 
+def moved_record(rec: dict, dz: float) -> dict:
+    """A copy of ``rec`` (a ``frames`` entry) with its positions (translation, joints, hull
+    centroid) moved up by ``dz`` meters (world z); pose and the rest unchanged."""
+    out = dict(rec)
+    if dz == 0.0:
+        return out
+    if out.get("translation") is not None:
+        out["translation"] = [*out["translation"][:2], float(out["translation"][2]) + dz]
+    if out.get("joints"):
+        out["joints"] = {n: [p[0], p[1], float(p[2]) + dz] for n, p in out["joints"].items()}
+    if out.get("hull_centroid") is not None:
+        out["hull_centroid"] = [*out["hull_centroid"][:2], float(out["hull_centroid"][2]) + dz]
+    return out
+
+
 def document(take_name: str, camera_names, seed: int, settings: dict, body, body_scale: float, frames: list,
-             body_width: float = 1.0) -> dict:
+             body_width: float = 1.0, floor_z: float = 0.0) -> dict:
     """The whole cylinders.json document (module docstring)."""
     return {
         "format_version": FORMAT_VERSION,
@@ -72,6 +89,7 @@ def document(take_name: str, camera_names, seed: int, settings: dict, body, body
         "settings": settings,
         "body": {"scale": float(body_scale), "width": float(body_width), "height_m": body.height, "joints_rest": body.joints_rest.tolist(),
                  "named_rest": body.named_rest.tolist()},
+        "floor_z": float(floor_z),
         "pose_names": list(sk.POSE_NAMES),
         "joint_names": list(sk.JOINT_NAMES),
         "frames": frames,

@@ -6,6 +6,15 @@ The file handling of ``scapecap track-cylinders`` (the CLI only parses options a
 
 Resuming: unless ``force``, frames already in an existing ``cylinders.json`` are kept and the
 tracker continues from the last of them (same seed, same numbers as an uninterrupted run).
+
+The floor: scapecap's world has it at z = 0 (DESIGN.md), and the tracker assumes so (the carving
+volume, the start height, the body size from the hull's top). A calibration whose floor lies
+elsewhere (its origin on a wand or a board held up, a tool that puts it at the first camera's
+height) is tracked all the same: the floor is found under the subject's visual hulls
+(:func:`find_floor`); further than :data:`FLOOR_TOLERANCE_M` from z = 0, the tracker works in the
+cameras moved to put it at z = 0, a warning says so, and every position written (translations,
+joints, hull centres) is moved back to the calibration's world. ``cylinders.json`` records the
+shift (``floor_z``) and a resumed run keeps it.
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ import numpy as np
 
 from scapecap.body import skeleton as sk
 from scapecap.errors import InputError
+from scapecap.geometry.world import transform_cameras
 from scapecap.io.files import read_image, read_json, read_yaml, write_image
 from scapecap.io.take import Take
 from scapecap.render.cost import ObservedSilhouettes
@@ -28,6 +38,46 @@ from scapecap.track.parallel import InitPool
 from scapecap.track.tracker import FrameResult, Tracker, TrackSettings, track_frames
 
 CYLINDERS_JSON = "cylinders.json"
+#: A floor found further than this from z = 0 (meters) is tracked where it is (module docstring);
+#: a nearer one is taken as z = 0. :func:`~scapecap.track.visual_hull.floor_height` reads a
+#: floor at 0 from 0.7 to 1 cm low on 4-camera synthetic takes, 6.5 cm low on a 3-camera one
+#: (the hull reaches further below the soles with fewer views).
+FLOOR_TOLERANCE_M = 0.2
+#: Frames, evenly spread over the selection, whose visual hulls find the floor.
+FLOOR_FRAMES = 5
+
+
+def find_floor(cameras, masks_of, names, frames: int = FLOOR_FRAMES) -> float | None:
+    """Height of the floor (meters, world z) under the subject: the median sole height of the
+    visual hulls (:func:`~scapecap.track.visual_hull.floor_height`) of up to ``frames`` of
+    ``names`` (evenly spread). ``masks_of(name)`` gives a frame's masks, one (H, W) bool array
+    (or None) per camera of ``cameras``; a frame whose masks are missing or unreadable is left out.
+    None when no frame carves a person-sized hull."""
+    from scapecap.track.visual_hull import floor_height
+
+    if not names:
+        return None
+    picks = sorted({int(round(i)) for i in np.linspace(0, len(names) - 1, min(frames, len(names)))})
+    frames_masks = []
+    for i in picks:
+        try:
+            masks = masks_of(names[i])
+        except InputError:  # named by the stage that reads that frame, if it is selected
+            continue
+        if sum(m is not None and bool(np.any(m)) for m in masks) >= 2:
+            frames_masks.append([m if m is not None and np.any(m) else None for m in masks])
+    try:
+        return floor_height(cameras, frames_masks)[0]
+    except ValueError:
+        return None
+
+
+def floor_shift(floor_z: float | None, tolerance: float = FLOOR_TOLERANCE_M) -> float:
+    """The z (meters) the tracker's world is moved down by: ``floor_z`` when it is further than
+    ``tolerance`` from 0, else 0 (None: no floor found, 0)."""
+    if floor_z is None or not np.isfinite(floor_z) or abs(floor_z) <= tolerance:
+        return 0.0
+    return float(floor_z)
 
 
 def read_init_pose(path) -> np.ndarray:
@@ -142,13 +192,28 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         existing = {}
     done = {r["frame"]: r for r in existing.get("frames", [])} if existing else {}
 
-    tracker = Tracker(take.cameras, settings, backend=backend)
+    if existing:  # a resumed track keeps the floor it was tracked on
+        shift = float(existing.get("floor_z", 0.0))
+    else:
+        # from the whole take's frames, whatever --frames selects: the same floor for every run
+        shift = floor_shift(find_floor(take.cameras, lambda n: take.read_masks(n, masks_dir=masks_dir),
+                                       take.frame_names))
+    if shift:
+        warn(f"{take.calibration_path}: the floor is at z = {shift:+.2f} m, not 0 (DESIGN.md); tracking with it "
+             f"there (`scapecap convert-calibration --floor-from` puts it at 0 for every stage)")
+    # the tracker's world: the calibration's moved down by the shift (floor at z = 0)
+    cams = transform_cameras(take.cameras, np.eye(3), (0.0, 0.0, -shift)) if shift else take.cameras
+    if init_state is not None and shift:
+        init_state = np.array(init_state, dtype=np.float64)
+        init_state[N_POSE + 2] -= shift  # NaN (no translation given) stays NaN
+
+    tracker = Tracker(cams, settings, backend=backend)
     tracker.on_status = status
     workers = min(int(jobs), settings.initial_searches)  # more would have nothing to run
     if workers > 1:
         InitPool(tracker, workers)
     records = []
-    report = SilhouetteRenderer(take.cameras, tracker.body.faces, scale=1.0, backend=backend)
+    report = SilhouetteRenderer(cams, tracker.body.faces, scale=1.0, backend=backend)
     t0 = time.perf_counter()
     try:
         todo = [n for n in names if n not in done or done[n].get("skipped")]
@@ -158,7 +223,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         first = names.index(todo[0]) if todo else len(names)
         records = [done[n] for n in names[:first]]
         if records:
-            last = records[-1]
+            last = output.moved_record(records[-1], -shift)
             state = None if last.get("pose") is None else np.concatenate([last["pose"], last["translation"]])
             costs = [r["cost"] for r in records if r.get("cost") is not None]
             b = existing.get("body", {})
@@ -184,19 +249,19 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
             model_masks = None
             if res.state is not None:
                 usable = [None if (m is None or not np.any(m)) else m for m in masks]
-                obs = ObservedSilhouettes(usable, take.cameras, 1.0)
+                obs = ObservedSilhouettes(usable, cams, 1.0)
                 model_masks = report.render(tracker.body.vertices(res.state))
                 pr = obs.precision_recall([model_masks[i] for i in obs.views])
-            records.append(output.frame_record(tracker.body, res, pr))
+            records.append(output.moved_record(output.frame_record(tracker.body, res, pr), shift))
             doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
-                                  tracker.body_scale, records, tracker.body_width)
+                                  tracker.body_scale, records, tracker.body_width, shift)
             output.write_document(json_path, doc)
             if overlays:
                 joints_px = None
                 if res.state is not None:
                     j = tracker.body.joints(res.state)
-                    joints_px = [c.project(j) for c in take.cameras]
-                views_img = output.overlay_views(rgb, None if model_masks is None else list(model_masks), take.cameras,
+                    joints_px = [c.project(j) for c in cams]
+                views_img = output.overlay_views(rgb, None if model_masks is None else list(model_masks), cams,
                                                  joints_px, masks)
                 title = f"{res.frame}" + (" (skipped)" if res.state is None else f" P {pr['precision']:.2f} R {pr['recall']:.2f}")
                 output.write_overlay(out_dir / "overlays" / f"{res.frame}.jpg",
@@ -211,7 +276,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         order = {n: i for i, n in enumerate(take.frame_names)}
         records.sort(key=lambda r: order.get(r["frame"], 1 << 30))
         doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
-                              tracker.body_scale, records, tracker.body_width)
+                              tracker.body_scale, records, tracker.body_width, shift)
         output.write_document(json_path, doc)
         sheet = None
         if overlays:

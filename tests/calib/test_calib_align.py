@@ -1,5 +1,7 @@
 """``convert-calibration --up --floor-from``: a calibration in another world frame re-expressed in
-scapecap's (+Z up, floor at z = 0); the stages that need that frame refuse other worlds."""
+scapecap's (+Z up, floor at z = 0); the stages refuse a world that is not +Z up, and track a floor elsewhere where it is."""
+
+import re
 
 import numpy as np
 import pytest
@@ -112,12 +114,14 @@ def test_up_named_without_a_take_only_turns(tmp_path, scene):
         np.testing.assert_allclose(a.center, b.center + Y_UP.T @ SHIFT, atol=1e-9)
 
 
-def test_a_z_up_world_with_the_floor_elsewhere_is_refused_then_converted(tmp_path, scene):
+def test_a_z_up_world_with_the_floor_elsewhere_is_tracked_or_converted(tmp_path, scene):
     cams, masks, bottom = scene
-    high = transform_cameras(cams, np.eye(3), (0, 0, -1.5))  # origin 1.5 m above the floor
+    high = transform_cameras(cams, np.eye(3), (0, 0, -1.5))  # origin 1.5 m above the floor: cameras below z = 0
     take = make_take(tmp_path / "take", high, masks, "calibration.yaml")
-    r = _run("track-cylinders", take)
-    assert r.exit_code == 2 and "floor is not at z = 0" in r.output and "0.20 m below" in r.output
+    r = _run("track-cylinders", take, "--frames", "0", "--particles", "10", "--layers", "1", "--no-overlays")
+    assert r.exit_code == 0, r.output  # tracked where its floor is, with a warning
+    said = re.search(r"the floor is at z = ([-+.0-9]+) m", r.output)
+    assert said and abs(float(said.group(1)) - (bottom - 1.5)) < 0.03 and "--floor-from" in r.output
     (take / "calibration.yaml").rename(take / "calibration.source.yaml")
     r = _run("convert-calibration", take / "calibration.source.yaml", take / "calibration.yaml",
              "--floor-from", take)

@@ -129,3 +129,39 @@ def test_quality_against_truth(tmp_path, rendered):
     q = evaluate_take(take)
     assert q["evaluated"] == 2 and abs(q["mean_mm"] - 10.0) < 1e-6 and q["lost"] == 0
     assert set(q["per_joint_mm"]) == set(doc["joint_names"])
+
+
+def test_a_floor_away_from_zero_is_tracked_there(tmp_path, rendered):
+    """A calibration whose floor is at z = -0.9 (its origin higher): the tracker finds the floor,
+    says so, tracks as on a floor at 0, and writes positions in the calibration's world (before,
+    the joints were 22 cm off the truth's on average); a resumed run keeps the floor it found."""
+    from scapecap.geometry.world import transform_cameras
+
+    cams, masks = rendered
+    body = CylinderBody.default()
+    truth = [body.joints(s) for s in walking_states(body, 2)]  # the fixture's, (15, 3) each
+
+    def joint_errors(doc, dz):  # per frame, the mean distance to the truth's joints moved by dz
+        return [np.mean([np.linalg.norm(np.subtract(f["joints"][n], t[i] + [0.0, 0.0, dz]))
+                         for i, n in enumerate(doc["joint_names"])]) for f, t in zip(doc["frames"], truth)]
+
+    base = make_take(tmp_path / "base", rendered, rgb=False)
+    assert run([str(base), *FAST, "--no-overlays"]).exit_code == 0
+    ref = json.loads((base / "track" / "cylinders.json").read_text())
+    assert ref["floor_z"] == 0.0 and max(joint_errors(ref, 0.0)) < 0.08
+    low = make_take(tmp_path / "low", rendered, rgb=False)
+    write_calibration(low / "calibration.yaml", transform_cameras(cams, np.eye(3), (0.0, 0.0, -0.9)))
+    r = run([str(low), *FAST, "--no-overlays", "--frames", "0"])
+    assert r.exit_code == 0, r.output
+    assert "the floor is at z = -0.9" in r.stderr and "convert-calibration" in r.stderr
+    r = run([str(low), *FAST, "--no-overlays"])  # resumes at frame 1
+    assert r.exit_code == 0, r.output
+    doc = json.loads((low / "track" / "cylinders.json").read_text())
+    assert abs(doc["floor_z"] + 0.9) < 0.06
+    assert max(joint_errors(doc, -0.9)) < 0.08
+    again = tmp_path / "again"
+    assert run([str(low), *FAST, "--no-overlays", "--force", "-o", str(again)]).exit_code == 0
+    whole = json.loads((again / "cylinders.json").read_text())  # uninterrupted: the same track
+    assert whole["floor_z"] == doc["floor_z"]
+    np.testing.assert_allclose(whole["frames"][1]["translation"], doc["frames"][1]["translation"], atol=1e-9)
+    np.testing.assert_allclose(whole["frames"][1]["pose"], doc["frames"][1]["pose"], atol=1e-9)
