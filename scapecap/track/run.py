@@ -43,7 +43,7 @@ CYLINDERS_JSON = "cylinders.json"
 #: floor at 0 from 0.7 to 1 cm low on 4-camera synthetic takes, 6.5 cm low on a 3-camera one
 #: (the hull reaches further below the soles with fewer views).
 FLOOR_TOLERANCE_M = 0.2
-#: Frames, evenly spread over the selection, whose visual hulls find the floor.
+#: Frames, evenly spread over the take (whatever ``--frames`` selects), whose visual hulls find the floor.
 FLOOR_FRAMES = 5
 
 
