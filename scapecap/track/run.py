@@ -51,8 +51,10 @@ def find_floor(cameras, masks_of, names, frames: int = FLOOR_FRAMES) -> float | 
     """Height of the floor (meters, world z) under the subject: the median sole height of the
     visual hulls (:func:`~scapecap.track.visual_hull.floor_height`) of up to ``frames`` of
     ``names`` (evenly spread). ``masks_of(name)`` gives a frame's masks, one (H, W) bool array
-    (or None) per camera of ``cameras``; a frame whose masks are missing or unreadable is left out.
-    None when no frame carves a person-sized hull."""
+    (or None) per camera of ``cameras``. Only the views whose silhouette stays off the image
+    border carve (:func:`whole_in_view`): a view that cuts the feet off would put the floor at
+    its cut. A frame with fewer than two such views, or whose masks are unreadable, is left
+    out. None when no frame is left or none carves a person-sized hull."""
     from scapecap.track.visual_hull import floor_height
 
     if not names:
@@ -64,12 +66,21 @@ def find_floor(cameras, masks_of, names, frames: int = FLOOR_FRAMES) -> float | 
             masks = masks_of(names[i])
         except InputError:  # named by the stage that reads that frame, if it is selected
             continue
-        if sum(m is not None and bool(np.any(m)) for m in masks) >= 2:
-            frames_masks.append([m if m is not None and np.any(m) else None for m in masks])
+        whole = [m if whole_in_view(m) else None for m in masks]
+        if sum(m is not None for m in whole) >= 2:
+            frames_masks.append(whole)
     try:
         return floor_height(cameras, frames_masks)[0]
     except ValueError:
         return None
+
+
+def whole_in_view(mask) -> bool:
+    """Whether a (H, W) bool mask (or None) holds a silhouette that touches no image border."""
+    if mask is None or not np.any(mask):
+        return False
+    m = np.asarray(mask, dtype=bool)
+    return not (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
 
 
 def floor_shift(floor_z: float | None, tolerance: float = FLOOR_TOLERANCE_M) -> float:

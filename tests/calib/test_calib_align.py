@@ -141,3 +141,27 @@ def test_cameras_on_their_side_pass_the_check_and_need_up_named(tmp_path, scene)
     r = _run("convert-calibration", take / "calibration.yaml", tmp_path / "z.yaml", "--up", "auto")
     assert r.exit_code == 2 and "--up auto" in r.output and "name it" in r.output
     assert not (tmp_path / "z.yaml").exists()
+
+
+def test_the_tracker_finds_the_floor_from_whole_views_only(scene):
+    """:func:`find_floor` on the scene's frames; a view whose silhouette is cut at the image
+    border (the feet out of frame) would put the floor at its cut, so it does not carve, and a
+    frame with fewer than two whole views is left out."""
+    from scapecap.track.run import find_floor, floor_shift, whole_in_view
+
+    cams, masks, bottom = scene
+    names = [str(k) for k in range(len(masks))]
+    assert abs(find_floor(cams, lambda n: masks[int(n)], names) - bottom) < 0.025
+
+    def cut(m):  # the silhouette moved down until its lowest 10 rows are out of the image
+        k = m.shape[0] - 1 - int(np.nonzero(m.any(axis=1))[0].max()) + 10
+        out = np.zeros_like(m)
+        out[k:] = m[:-k]
+        return out
+
+    assert not whole_in_view(cut(masks[0][0])) and whole_in_view(masks[0][0]) and not whole_in_view(None)
+    three_cut = [[cut(m) if c else m for c, m in enumerate(frame)] for frame in masks]
+    assert find_floor(cams, lambda n: three_cut[int(n)], names) is None
+    two_cut = [[cut(m) if c >= 2 else m for c, m in enumerate(frame)] for frame in masks]
+    assert find_floor(cams, lambda n: two_cut[int(n)], names) is not None
+    assert floor_shift(None) == 0.0 and floor_shift(-0.15) == 0.0 and floor_shift(0.3) == 0.3
