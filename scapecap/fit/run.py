@@ -69,6 +69,7 @@ class FrameFitter:
         from scapecap.io.take import Take
 
         self.take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
+        self.take.to_z_up()
         from scapecap.fit.toy import load_model
 
         self.model = load_model(model_path)  # 'toy': the test stand-in, not a body model
@@ -317,7 +318,7 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
     take_dir = Path(take_dir)
     out_dir = Path(out_dir) if out_dir is not None else take_dir / "out"
     take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
-    take.require_z_up()
+    turn = take.to_z_up()  # as track-cylinders turned it: the track's poses are in that world
     chosen = take.select_frames(frames)
     track_path = Path(track_path) if track_path is not None else take_dir / "track" / "cylinders.json"
     if not track_path.is_file():
@@ -376,6 +377,7 @@ def fit_take(take_dir, out_dir=None, frames: str | None = None, views: int | Non
     summ.update({k: v for k, v in result.summary.items()})
     summ["config"] = asdict(config)
     summ["seed"] = seed
+    summ["world_turn"] = None if turn is None else np.asarray(turn).tolist()
     summ["skipped"] = result.skipped
     result.summary = summ
     write_json(out_dir / "summary.json", summ)

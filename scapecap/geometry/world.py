@@ -13,8 +13,8 @@ cameras' pitch. When the x axes do not span the horizontal plane (all cameras pa
 camera) the mean of the cameras' image-up directions, made orthogonal to the x axes, is used
 instead (then a camera's pitch reads as a tilt of the world). The sign is the one that points
 image-up in the cameras on the whole. :func:`upright_up` gives that direction only where the
-rig is clearly one of upright cameras (the check of :meth:`scapecap.io.take.Take.require_z_up`
-and ``--up auto`` use it).
+rig is clearly one of upright cameras (:func:`scapecap.io.take.world_turn`, which turns other
+worlds to +Z up for tracking and fitting, and ``--up auto`` use it).
 """
 
 from __future__ import annotations

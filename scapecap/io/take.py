@@ -113,6 +113,18 @@ def fit_to_frames(calib_path, cameras: list[Camera], frames_wh: list) -> list[Ca
     return out
 
 
+def world_turn(cameras) -> np.ndarray | None:
+    """(3, 3) the smallest rotation taking a rig's up to +Z where the rig is confidently one of
+    upright cameras whose up is more than ``Z_UP_MAX_DEG`` from +Z; else None (module
+    :mod:`scapecap.geometry.world`)."""
+    from scapecap.geometry.world import Z_UP_MAX_DEG, angle_deg, rotation_between, upright_up
+
+    up = upright_up(cameras)
+    if up is None or angle_deg(up, (0.0, 0.0, 1.0)) <= Z_UP_MAX_DEG:
+        return None
+    return rotation_between(up, (0.0, 0.0, 1.0))
+
+
 @dataclass
 class Take:
     """An opened take. Use :meth:`Take.open`."""
@@ -124,40 +136,43 @@ class Take:
     _frame_files: dict = field(default_factory=dict, repr=False)  # cam -> {frame: Path}
     _videos: dict = field(default_factory=dict, repr=False)  # cam -> Path
     _captures: dict = field(default_factory=dict, repr=False)
+    #: (3, 3) rotation turning the calibration's world to +Z up (:meth:`to_z_up`), or None
+    #: where it is +Z up already (or up cannot be told from the cameras).
+    world_turn: np.ndarray | None = None
+    _turned: bool = field(default=False, repr=False)
 
     @property
     def camera_names(self) -> list[str]:
         return [c.name for c in self.cameras]
 
-    def require_z_up(self) -> None:
-        """Raise InputError when the calibration's world is not +Z up (DESIGN.md). The message
-        names the command that writes a calibration in scapecap's world.
+    def to_z_up(self) -> np.ndarray | None:
+        """Turn the cameras into a +Z-up world where the calibration's is not (DESIGN.md), and say so.
 
-        Up is judged only where the rig is confidently one of upright cameras
-        (:func:`scapecap.geometry.world.upright_up`: more than ``Z_UP_MAX_DEG`` from +Z is
-        refused); cameras on their side, a mix, or one camera are let through. A floor away from
-        z = 0 is let through too: the tracker finds it (:mod:`scapecap.track.run`), and the later
-        stages do not assume it."""
-        from scapecap.geometry.world import Z_UP_MAX_DEG, angle_deg, nearest_axis, upright_up
+        :attr:`world_turn` comes from the whole calibration's cameras (whatever ``--views``
+        selects, so every stage turns alike): where the rig is confidently one of upright
+        cameras (:func:`scapecap.geometry.world.upright_up`) and its up is more than
+        ``Z_UP_MAX_DEG`` from +Z (a +Y-up world, a board-on-the-floor world with +Z down), the
+        smallest rotation about the origin taking that up to +Z. The stages that use the
+        geometry (track-cylinders, fit) then work, and write their positions, in the turned
+        world: what ``scapecap convert-calibration --up auto`` writes as a calibration. One
+        :class:`~scapecap.errors.InputWarning` says so. Cameras on their side, a mix, or one
+        camera are left as they are. The floor need not be at z = 0 (:mod:`scapecap.track.run`).
 
-        up = upright_up(self.cameras)
-        deg = 0.0 if up is None else angle_deg(up, (0.0, 0.0, 1.0))
-        if deg <= Z_UP_MAX_DEG:
-            return
-        src = self.calibration_path
-        try:  # name it as the take was named (relative or not)
-            src = self.root / src.resolve().relative_to(self.root.resolve())
-        except ValueError:
-            pass
-        dst = self.root / "calibration.yaml"
-        hint = ""
-        if src.resolve() == dst.resolve():
-            src = src.with_name("calibration.source.yaml")
-            hint = f"rename it to {src.name}, then "
-        what = f"the world is not +Z up (the cameras' up is nearest {nearest_axis(up)}, {deg:.0f} deg from +Z)"
-        raise InputError(
-            f"{self.calibration_path}: {what}; {hint}write a calibration in scapecap's world with "
-            f"`scapecap convert-calibration {src} {dst} --up auto --floor-from {self.root}` (after subtract-background)")
+        Returns the rotation (3, 3) applied (world -> turned world), or None. Idempotent.
+        """
+        from scapecap.geometry.world import angle_deg, nearest_axis, transform_cameras
+
+        if self.world_turn is None or self._turned:
+            return self.world_turn
+        up = self.world_turn.T @ np.array([0.0, 0.0, 1.0])  # the calibration's up
+        self.cameras = transform_cameras(self.cameras, self.world_turn, np.zeros(3))
+        self._turned = True
+        warnings.warn(InputWarning(
+            f"{self.calibration_path}: the world is not +Z up (the cameras' up is nearest {nearest_axis(up)}, "
+            f"{angle_deg(up, (0.0, 0.0, 1.0)):.0f} deg from +Z): working in it turned about its origin to +Z up, "
+            f"and writing positions in that turned world (`scapecap convert-calibration --up auto` writes it as a "
+            f"calibration)"), stacklevel=1)  # one place: said once however many opens turn
+        return self.world_turn
 
     def camera(self, name: str) -> Camera:
         for c in self.cameras:
@@ -196,6 +211,7 @@ class Take:
         if videos_dir.is_dir():
             present |= {p.stem for p in videos_dir.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES}
         all_cams = read_calibration(calib_path, size_lookup=size_lookup, present=present)
+        turn = world_turn(all_cams)
         names = [c.name for c in all_cams]
         chosen = parse_camera_selection(names, views, cameras)
         cams = [c for n in chosen for c in all_cams if c.name == n]
@@ -221,7 +237,7 @@ class Take:
             if require_frames:
                 raise InputError(f"{root}: camera '{name}': no frames/{name}/ folder and no videos/{name}.mp4")
         frame_files = _numbered_alike(frame_files)
-        take = cls(root, calib_path, cams, [], frame_files, videos)
+        take = cls(root, calib_path, cams, [], frame_files, videos, world_turn=turn)
         take.frame_names = take._consistent_frames(require_frames)
         if require_frames and not take.frame_names:
             raise InputError(f"{root}: empty take (no frames)")

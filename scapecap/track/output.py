@@ -7,6 +7,7 @@
     take, cameras (names, calibration order), seed, settings {...}
     body: {scale, width, height_m, joints_rest, named_rest}  # the cylinder body fitted to the subject
     floor_z: the floor's z (meters) where it is not at 0 (scapecap.track.run), else 0
+    world_turn: (3, 3) the rotation from the calibration's world where that is not +Z up, else null
     pose_names: [35 names]  joint_names: [15 names]
     frames: [ {frame, pose (35, radians), translation (3, meters), joints {name: [x, y, z]},
                cost, precision, recall, views [camera names used], initialized, reinitialized,
@@ -18,7 +19,8 @@ automatic initialization (or ``--init``); ``lost``: the track was lost in this f
 jumped or the pelvis left the visual hull) and re-initialized (``reinitialized``), or the frame
 could not be tracked at all (``skipped``: no usable view or no visual hull; pose, translation
 and joints are then null). ``views``: cameras whose masks were used. Positions are in the
-calibration's world; ``hull_height`` is the hull's top above the floor.
+calibration's world (turned by ``world_turn`` where that is set: ``Take.to_z_up``);
+``hull_height`` is the hull's top above the floor.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ def moved_record(rec: dict, dz: float) -> dict:
 
 
 def document(take_name: str, camera_names, seed: int, settings: dict, body, body_scale: float, frames: list,
-             body_width: float = 1.0, floor_z: float = 0.0) -> dict:
+             body_width: float = 1.0, floor_z: float = 0.0, world_turn=None) -> dict:
     """The whole cylinders.json document (module docstring)."""
     return {
         "format_version": FORMAT_VERSION,
@@ -90,6 +92,7 @@ def document(take_name: str, camera_names, seed: int, settings: dict, body, body
         "body": {"scale": float(body_scale), "width": float(body_width), "height_m": body.height, "joints_rest": body.joints_rest.tolist(),
                  "named_rest": body.named_rest.tolist()},
         "floor_z": float(floor_z),
+        "world_turn": None if world_turn is None else np.asarray(world_turn, dtype=np.float64).tolist(),
         "pose_names": list(sk.POSE_NAMES),
         "joint_names": list(sk.JOINT_NAMES),
         "frames": frames,

@@ -184,7 +184,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     """
     warn = warn or (lambda msg: None)
     take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
-    take.require_z_up()
+    turn = take.to_z_up()  # a world not +Z up: tracked, and written, turned to +Z up
     names = take.select_frames(frames)
     if not names:
         raise InputError(f"{take.root}: no frames selected")
@@ -265,7 +265,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
                 pr = obs.precision_recall([model_masks[i] for i in obs.views])
             records.append(output.moved_record(output.frame_record(tracker.body, res, pr), shift))
             doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
-                                  tracker.body_scale, records, tracker.body_width, shift)
+                                  tracker.body_scale, records, tracker.body_width, shift, turn)
             output.write_document(json_path, doc)
             if overlays:
                 joints_px = None
@@ -287,7 +287,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         order = {n: i for i, n in enumerate(take.frame_names)}
         records.sort(key=lambda r: order.get(r["frame"], 1 << 30))
         doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
-                              tracker.body_scale, records, tracker.body_width, shift)
+                              tracker.body_scale, records, tracker.body_width, shift, turn)
         output.write_document(json_path, doc)
         sheet = None
         if overlays:

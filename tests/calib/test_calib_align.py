@@ -1,5 +1,6 @@
 """``convert-calibration --up --floor-from``: a calibration in another world frame re-expressed in
-scapecap's (+Z up, floor at z = 0); the stages refuse a world that is not +Z up, and track a floor elsewhere where it is."""
+scapecap's (+Z up, floor at z = 0); track-cylinders and fit also work in a world that is not +Z up
+(turned to it) or whose floor is elsewhere (found)."""
 
 import re
 
@@ -62,18 +63,31 @@ def make_take(root, cams, masks, calib_name):
     return root
 
 
-def test_a_y_up_calibration_is_refused_then_converted(tmp_path, scene):
+def test_a_y_up_calibration_is_tracked_turned_or_converted(tmp_path, scene):
+    """A +Y-up calibration: track-cylinders and fit work in it turned to +Z up (one warning line
+    each), the track's positions are in that turned world; convert-calibration writes it."""
+    import json
+
+    from scapecap.geometry.world import rotation_between
+
     cams, masks, bottom = scene
     yup = transform_cameras(cams, Y_UP, SHIFT)
     take = make_take(tmp_path / "take", yup, masks, "calibration.yaml")
-    r = _run("track-cylinders", take)
-    assert r.exit_code == 2
-    line = r.output.strip()
-    assert "\n" not in line and "calibration.yaml" in line and "not +Z up" in line and "nearest +y" in line
-    assert "rename it to calibration.source.yaml" in line and "convert-calibration" in line
-    assert not (take / "track").exists()
-    r = _run("fit", take)
-    assert r.exit_code == 2 and "not +Z up" in r.output
+    r = _run("track-cylinders", take, "--frames", "0", "--particles", "10", "--layers", "1", "--no-overlays")
+    assert r.exit_code == 0, r.output
+    said = [ln for ln in r.output.splitlines() if "not +Z up" in ln]
+    assert len(said) == 1 and "calibration.yaml" in said[0] and "nearest +y" in said[0] and "turned" in said[0]
+    doc = json.loads((take / "track" / "cylinders.json").read_text())
+    turn = rotation_between((0, 1, 0), (0, 0, 1))
+    np.testing.assert_allclose(doc["world_turn"], turn, atol=1e-9)
+    # the turned world is the scene's z-up world moved by turn @ SHIFT: its floor is 1.2 m up
+    lift = (turn @ SHIFT)[2]
+    assert abs(doc["floor_z"] - (bottom + lift)) < 0.03
+    feet = min(doc["frames"][0]["joints"][n][2] for n in ("l_ankle", "r_ankle"))
+    head = doc["frames"][0]["joints"]["head"][2]
+    assert lift + 0.0 < feet < lift + 0.3 and lift + 1.4 < head < lift + 2.0  # upright on that floor
+    r = _run("fit", take, "--frames", "1")  # turned alike, then frame 1 fails: it has no track
+    assert r.exit_code == 1 and r.output.count("not +Z up") == 1 and "000001" in r.output, r.output
 
     (take / "calibration.yaml").rename(take / "calibration.source.yaml")
     src = take / "calibration.source.yaml"
@@ -89,9 +103,9 @@ def test_a_y_up_calibration_is_refused_then_converted(tmp_path, scene):
         np.testing.assert_allclose(a.R, b.R, atol=1e-9)
         np.testing.assert_allclose(a.center[:2], b.center[:2] + [SHIFT[0], -SHIFT[2]], atol=1e-9)
         assert abs(a.center[2] - (b.center[2] - bottom)) < 0.025
-    # the converted take is accepted (the check passes; the next complaint is the missing frames/track)
-    r = _run("fit", take)
-    assert r.exit_code == 2 and "not +Z up" not in r.output
+    from scapecap.io.take import Take
+
+    assert Take.open(take, require_frames=False).world_turn is None  # the converted take needs no turn
 
 
 def test_floor_from_a_take_without_masks(tmp_path, scene):
@@ -165,3 +179,33 @@ def test_the_tracker_finds_the_floor_from_whole_views_only(scene):
     two_cut = [[cut(m) if c >= 2 else m for c, m in enumerate(frame)] for frame in masks]
     assert find_floor(cams, lambda n: two_cut[int(n)], names) is not None
     assert floor_shift(None) == 0.0 and floor_shift(-0.15) == 0.0 and floor_shift(0.3) == 0.3
+
+
+def test_a_z_down_world_is_turned_once_and_a_z_up_one_not(tmp_path, scene):
+    """The board-on-the-floor world of OpenCV (+Z down): Take.to_z_up turns it half round, once,
+    whatever --views selects; a +Z-up calibration is left as it is."""
+    import warnings
+
+    from scapecap.errors import InputWarning
+    from scapecap.geometry.world import upright_up
+    from scapecap.io.take import Take
+
+    cams, masks, _ = scene
+    flip = np.diag([1.0, -1.0, -1.0])
+    take = make_take(tmp_path / "down", transform_cameras(cams, flip, (0, 0, 0)), masks[:1], "calibration.yaml")
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always", InputWarning)
+        t = Take.open(take, views=2, require_frames=False)
+        turn = t.to_z_up()
+        assert t.to_z_up() is turn  # idempotent: the cameras are turned once
+    assert len(said) == 1 and "nearest -z" in str(said[0].message)
+    np.testing.assert_allclose(turn @ [0, 0, -1.0], [0, 0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(Take.open(take, require_frames=False).world_turn, turn, atol=1e-12)  # any views
+    np.testing.assert_allclose(upright_up(Take.open(take, require_frames=False).cameras), [0, 0, -1], atol=1e-6)
+    assert len(t.cameras) == 2
+    for a, b in zip(t.cameras, cams):  # back to the scene's rig (about the same origin)
+        np.testing.assert_allclose(a.center, turn @ flip @ b.center, atol=1e-9)
+        assert abs(a.center[2] - b.center[2]) < 1e-9
+    plain = make_take(tmp_path / "up", cams, masks[:1], "calibration.yaml")
+    t = Take.open(plain, require_frames=False)
+    assert t.world_turn is None and t.to_z_up() is None
