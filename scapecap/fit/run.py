@@ -5,6 +5,12 @@ Outputs (DESIGN.md): ``out/fit/<frame>.json`` and ``.ply``, ``out/overlays/<fram
 JSON exists are skipped unless ``force``. A frame that fails (e.g. every mask empty) is reported
 in the summary and the others go on.
 
+The world: where the calibration's is not +Z up, the fit works in it turned to +Z up
+(:meth:`scapecap.io.take.Take.to_z_up`, as track-cylinders did), and the record's ``pose`` and
+``translation`` are in that turned world (the body model's parameters); the ``.ply`` mesh and
+the record's ``joints`` are turned back to the calibration's world, and ``world_turn`` (3, 3)
+says by what.
+
 Randomness: frame f uses ``np.random.default_rng([seed, crc32(f)])``, so a frame's result does
 not depend on which other frames are fitted, nor on ``jobs``.
 """
@@ -130,13 +136,21 @@ class FrameFitter:
             rec["missing_masks"] = missing
         if empty:
             rec["empty_masks"] = empty
+        turn = self.take.world_turn
+        if turn is not None:  # joints in the calibration's world (module docstring)
+            rec["joints"] = {n: (turn.T @ np.asarray(p, dtype=np.float64)).tolist() for n, p in rec["joints"].items()}
+            rec["world_turn"] = np.asarray(turn).tolist()
         if write:
             self.write(frame, rec, res.vertices, out_dir)
         return rec
 
     def write(self, frame, rec, vertices, out_dir):
+        """Save a frame's PLY (in the calibration's world), overlay and JSON; ``vertices`` (V, 3)
+        in the world the fit worked in."""
         out_dir = Path(out_dir)
-        atomic_write_bytes(out_dir / "fit" / f"{frame}.ply", ply_bytes(vertices, self.model.faces))
+        turn = self.take.world_turn
+        mesh = vertices if turn is None else (np.asarray(vertices, dtype=np.float64) @ turn).astype(np.float32)
+        atomic_write_bytes(out_dir / "fit" / f"{frame}.ply", ply_bytes(mesh, self.model.faces))
         try:
             write_image(out_dir / "overlays" / f"{frame}.jpg", self.overlay(frame, vertices))
         except Exception as exc:  # noqa: BLE001 - a picture must not fail the fit

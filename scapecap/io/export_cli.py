@@ -2,8 +2,11 @@
 
 Reads what ``fit`` and ``measure`` wrote in OUT and writes into ``OUT/export/``:
 
-- ``obj``, ``ply``: one mesh per frame, ``<frame>.obj`` / ``<frame>.ply`` (meters, world frame, Z up);
-- ``glb``: ``sequence.glb``, one glTF binary holding the whole sequence;
+- ``obj``, ``ply``: one mesh per frame, ``<frame>.obj`` / ``<frame>.ply`` (meters, the
+  calibration's world, like ``out/fit/<frame>.ply``: Z up unless the fit turned that world to
+  +Z up, ``world_turn``, and then in the calibration's own axes);
+- ``glb``: ``sequence.glb``, one glTF binary holding the whole sequence (from the +Z-up world
+  the fit worked in, so upright; for a +Y-up calibration that is its own axes);
 - ``bvh``: ``motion.bvh``, the skeleton motion (15 parts; offsets from the mean shape's rest
   joints; local rotations from the pose vectors; the root translation);
 - ``csv``: ``measurements.csv`` (per frame, mean and std) and ``poses.csv`` (the pose vectors).
@@ -28,7 +31,8 @@ FORMATS = ("obj", "ply", "glb", "bvh", "csv")
 
 
 def frame_meshes(model, records: dict) -> dict:
-    """{frame: (V, 3) float32} meshes of the fitted states (meters, world frame)."""
+    """{frame: (V, 3) float32} meshes of the fitted states (meters, the +Z-up world the fit worked in:
+    the calibration's, turned by a record's ``world_turn`` where it has one)."""
     return {f: np.asarray(model.mesh(np.asarray(r["betas"], float), np.asarray(r["pose"], float),
                                      np.asarray(r["translation"], float)), dtype=np.float32)
             for f, r in records.items()}
@@ -95,6 +99,9 @@ def export(out_dir, fmt: str, model=None, fps: float = 25.0) -> list[Path]:
         return [atomic_write_bytes(dest / "sequence.glb", data)]
     writer = exporters.obj_bytes if fmt == "obj" else exporters.ply_bytes
     for f, v in meshes.items():
+        turn = recs[f].get("world_turn")
+        if turn is not None:  # back to the calibration's world, as fit's own .ply
+            v = (np.asarray(v, dtype=np.float64) @ np.asarray(turn, dtype=np.float64)).astype(np.float32)
         written.append(atomic_write_bytes(dest / f"{f}.{fmt}", writer(v, faces)))
     return written
 

@@ -153,8 +153,9 @@ class Take:
         cameras (:func:`scapecap.geometry.world.upright_up`) and its up is more than
         ``Z_UP_MAX_DEG`` from +Z (a +Y-up world, a board-on-the-floor world with +Z down), the
         smallest rotation about the origin taking that up to +Z. The stages that use the
-        geometry (track-cylinders, fit) then work, and write their positions, in the turned
-        world: what ``scapecap convert-calibration --up auto`` writes as a calibration. One
+        geometry (track-cylinders, fit) then work in the turned world, what ``scapecap
+        convert-calibration --up auto`` writes as a calibration: its pose and translation
+        parameters are written in it, meshes and joints turned back (:mod:`scapecap.fit.run`). One
         :class:`~scapecap.errors.InputWarning` says so. Cameras on their side, a mix, or one
         camera are left as they are. The floor need not be at z = 0 (:mod:`scapecap.track.run`).
 
@@ -169,9 +170,9 @@ class Take:
         self._turned = True
         warnings.warn(InputWarning(
             f"{self.calibration_path}: the world is not +Z up (the cameras' up is nearest {nearest_axis(up)}, "
-            f"{angle_deg(up, (0.0, 0.0, 1.0)):.0f} deg from +Z): working in it turned about its origin to +Z up, "
-            f"and writing positions in that turned world (`scapecap convert-calibration --up auto` writes it as a "
-            f"calibration)"), stacklevel=1)  # one place: said once however many opens turn
+            f"{angle_deg(up, (0.0, 0.0, 1.0)):.0f} deg from +Z): working in it turned about its origin to +Z up "
+            f"(meshes and joints are written back in its axes; `scapecap convert-calibration --up auto` writes the "
+            f"turned calibration)"), stacklevel=1)  # one place: said once however many opens turn
         return self.world_turn
 
     def camera(self, name: str) -> Camera:

@@ -18,9 +18,10 @@ over the views used, at full image resolution. ``initialized``: the frame was st
 automatic initialization (or ``--init``); ``lost``: the track was lost in this frame (the cost
 jumped or the pelvis left the visual hull) and re-initialized (``reinitialized``), or the frame
 could not be tracked at all (``skipped``: no usable view or no visual hull; pose, translation
-and joints are then null). ``views``: cameras whose masks were used. Positions are in the
-calibration's world (turned by ``world_turn`` where that is set: ``Take.to_z_up``);
-``hull_height`` is the hull's top above the floor.
+and joints are then null). ``views``: cameras whose masks were used. Joints are in the
+calibration's world. Translation and hull centroid too, except where ``world_turn`` is set
+(``Take.to_z_up``): then they are in the calibration's world turned by it, the +Z-up world
+the body model (and the fit) work in. ``hull_height`` is the hull's top above the floor.
 """
 
 from __future__ import annotations
@@ -64,18 +65,21 @@ def frame_record(body, result, precision_recall=None) -> dict:
     return rec
 
 
-def moved_record(rec: dict, dz: float) -> dict:
-    """A copy of ``rec`` (a ``frames`` entry) with its positions (translation, joints, hull
-    centroid) moved up by ``dz`` meters (world z); pose and the rest unchanged."""
+def written_record(rec: dict, dz: float = 0.0, world_turn=None) -> dict:
+    """A copy of ``rec`` (a ``frames`` entry of the tracker's world: the calibration's turned by
+    ``world_turn`` (3, 3) where not None, then moved down by ``dz`` meters) with its positions
+    as written (module docstring): translation and hull centroid moved up by ``dz`` (in the
+    turned world, where the body model's parameters live), joints moved up by ``dz`` and turned
+    back to the calibration's world. Pose and the rest unchanged."""
     out = dict(rec)
-    if dz == 0.0:
-        return out
     if out.get("translation") is not None:
         out["translation"] = [*out["translation"][:2], float(out["translation"][2]) + dz]
-    if out.get("joints"):
-        out["joints"] = {n: [p[0], p[1], float(p[2]) + dz] for n, p in out["joints"].items()}
     if out.get("hull_centroid") is not None:
         out["hull_centroid"] = [*out["hull_centroid"][:2], float(out["hull_centroid"][2]) + dz]
+    if out.get("joints"):
+        back = np.eye(3) if world_turn is None else np.asarray(world_turn, dtype=np.float64).T
+        out["joints"] = {n: (back @ (np.asarray(p, dtype=np.float64) + [0.0, 0.0, dz])).tolist()
+                         for n, p in out["joints"].items()}
     return out
 
 

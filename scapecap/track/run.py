@@ -13,8 +13,10 @@ elsewhere (its origin on a wand or a board held up, a tool that puts it at the f
 height) is tracked all the same: the floor is found under the subject's visual hulls
 (:func:`find_floor`); further than :data:`FLOOR_TOLERANCE_M` from z = 0, the tracker works in the
 cameras moved to put it at z = 0, a warning says so, and every position written (translations,
-joints, hull centres) is moved back to the calibration's world. ``cylinders.json`` records the
-shift (``floor_z``) and a resumed run keeps it.
+joints, hull centres) is moved back up (:func:`scapecap.track.output.written_record`).
+``cylinders.json`` records the shift (``floor_z``) and a resumed run keeps it. A world that is
+not +Z up is first turned to it (:meth:`scapecap.io.take.Take.to_z_up`, ``world_turn``); the
+joints are written turned back.
 """
 
 from __future__ import annotations
@@ -234,11 +236,15 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         first = names.index(todo[0]) if todo else len(names)
         records = [done[n] for n in names[:first]]
         if records:
-            last = output.moved_record(records[-1], -shift)
+            last = records[-1]  # its translation and hull centroid back to the tracker's world
             state = None if last.get("pose") is None else np.concatenate([last["pose"], last["translation"]])
+            if state is not None:
+                state[N_POSE + 2] -= shift
+            hull_c = last.get("hull_centroid")
+            hull_c = None if hull_c is None else np.subtract(hull_c, [0.0, 0.0, shift])
             costs = [r["cost"] for r in records if r.get("cost") is not None]
             b = existing.get("body", {})
-            tracker.resume(state, last.get("hull_centroid"), costs, float(b.get("scale", 1.0)), float(b.get("width", 1.0)))
+            tracker.resume(state, hull_c, costs, float(b.get("scale", 1.0)), float(b.get("width", 1.0)))
             init_state = None
 
         def frame_source():
@@ -263,7 +269,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
                 obs = ObservedSilhouettes(usable, cams, 1.0)
                 model_masks = report.render(tracker.body.vertices(res.state))
                 pr = obs.precision_recall([model_masks[i] for i in obs.views])
-            records.append(output.moved_record(output.frame_record(tracker.body, res, pr), shift))
+            records.append(output.written_record(output.frame_record(tracker.body, res, pr), shift, turn))
             doc = output.document(take.root.name, take.camera_names, seed, settings.as_dict(), tracker.body,
                                   tracker.body_scale, records, tracker.body_width, shift, turn)
             output.write_document(json_path, doc)

@@ -83,9 +83,13 @@ def test_a_y_up_calibration_is_tracked_turned_or_converted(tmp_path, scene):
     # the turned world is the scene's z-up world moved by turn @ SHIFT: its floor is 1.2 m up
     lift = (turn @ SHIFT)[2]
     assert abs(doc["floor_z"] - (bottom + lift)) < 0.03
-    feet = min(doc["frames"][0]["joints"][n][2] for n in ("l_ankle", "r_ankle"))
-    head = doc["frames"][0]["joints"]["head"][2]
+    # joints are written in the calibration's world: +Y up there, the floor at y = bottom + 1.2 m
+    feet = min(doc["frames"][0]["joints"][n][1] for n in ("l_ankle", "r_ankle"))
+    head = doc["frames"][0]["joints"]["head"][1]
     assert lift + 0.0 < feet < lift + 0.3 and lift + 1.4 < head < lift + 2.0  # upright on that floor
+    # the translation (the body model's parameter, 0 for a body standing at the origin on z = 0)
+    # is in the turned world: there the floor is at floor_z
+    assert abs(doc["frames"][0]["translation"][2] - doc["floor_z"]) < 0.15
     r = _run("fit", take, "--frames", "1")  # turned alike, then frame 1 fails: it has no track
     assert r.exit_code == 1 and r.output.count("not +Z up") == 1 and "000001" in r.output, r.output
 

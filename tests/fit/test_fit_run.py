@@ -236,3 +236,37 @@ def test_a_frame_that_fits_its_silhouettes_poorly_is_pointed_out(tmp_path, monke
     assert "frame 000000: warning" not in r.output
     assert poor_fits({"a": {"precision": 0.96, "recall": 0.949}, "b": {"precision": 0.99, "recall": 0.99}, "c": {}},
                      floor=0.95) == [("a", 0.96, 0.949)]
+
+
+def test_a_y_up_take_is_fitted_turned_and_written_back(tmp_path):
+    """The toy take with its calibration written +Y up: the fit works in it turned to +Z up (the
+    toy take's own world here), so pose and translation are those of the +Z-up take, while the
+    .ply mesh and the joints are in the +Y-up world, and ``world_turn`` says so."""
+    import trimesh
+
+    from scapecap.geometry.world import transform_cameras
+    from scapecap.io.calibration import read_calibration, write_calibration
+
+    y_up = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # x' = x, y' = z, z' = -y
+    plain = make_toy_take(tmp_path / "z", n_frames=1)
+    turned = make_toy_take(tmp_path / "y", n_frames=1)
+    write_calibration(turned / "calibration.yaml",
+                      transform_cameras(read_calibration(plain / "calibration.yaml"), y_up, np.zeros(3)))
+    from scapecap.errors import InputWarning
+
+    assert invoke(plain).exit_code == 0
+    with pytest.warns(InputWarning, match="not \\+Z up"):
+        r = invoke(turned)
+    assert r.exit_code == 0, r.output
+    a = json.loads((plain / "out" / "fit" / "000000.json").read_text())
+    b = json.loads((turned / "out" / "fit" / "000000.json").read_text())
+    np.testing.assert_allclose(b["pose"], a["pose"], atol=1e-6)
+    np.testing.assert_allclose(b["translation"], a["translation"], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(b["world_turn"]) @ y_up, np.eye(3), atol=1e-9)
+    assert "world_turn" not in a
+    for n, p in a["joints"].items():
+        np.testing.assert_allclose(b["joints"][n], y_up @ p, atol=1e-6, err_msg=n)
+    va = trimesh.load(str(plain / "out" / "fit" / "000000.ply"), process=False).vertices
+    vb = trimesh.load(str(turned / "out" / "fit" / "000000.ply"), process=False).vertices
+    np.testing.assert_allclose(vb, va @ y_up.T, atol=1e-5)
+    assert json.loads((turned / "out" / "summary.json").read_text())["world_turn"] == b["world_turn"]

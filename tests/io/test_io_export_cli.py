@@ -44,6 +44,21 @@ def test_obj_ply_glb_csv_round_trips(tmp_path):
     assert float(rows[2]["root_twist"]) == pytest.approx(json.loads((out / "fit" / "000002.json").read_text())["pose"][0])
 
 
+def test_obj_of_a_turned_world_is_in_the_calibrations_axes(tmp_path):
+    """A fit made in a +Y-up calibration's world turned to +Z up (``world_turn``): the OBJ mesh is
+    turned back to the calibration's axes, as fit's own .ply."""
+    out = tmp_path / "out"
+    write_fits(out, 1)
+    turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # +Y up -> +Z up
+    rec = json.loads((out / "fit" / "000000.json").read_text())
+    write_json(out / "fit" / "000000.json", {**rec, "world_turn": turn.tolist()})
+    assert export(out, "obj", model=ToyModel())
+    model = ToyModel()
+    want = model.mesh(np.array(rec["betas"]), np.array(rec["pose"]), np.array(rec["translation"]))
+    m = trimesh.load(str(out / "export" / "000000.obj"), process=False, force="mesh")
+    np.testing.assert_allclose(np.asarray(m.vertices), want @ turn, atol=1e-5)  # turn.T @ v per vertex
+
+
 class FakeSkeletonModel:
     n_betas = 2
 
