@@ -186,7 +186,7 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
     """
     warn = warn or (lambda msg: None)
     take = Take.open(take_dir, views=views, cameras=cameras, require_frames=False)
-    turn = take.to_z_up()  # a world not +Z up: tracked, and written, turned to +Z up
+    turn = take.to_z_up()  # a world not +Z up: tracked turned to +Z up (joints written back)
     names = take.select_frames(frames)
     if not names:
         raise InputError(f"{take.root}: no frames selected")
@@ -212,8 +212,9 @@ def track_take(take_dir, out_dir=None, settings: TrackSettings = TrackSettings()
         shift = floor_shift(find_floor(take.cameras, lambda n: take.read_masks(n, masks_dir=masks_dir),
                                        take.frame_names))
     if shift:
-        warn(f"{take.calibration_path}: the floor is at z = {shift:+.2f} m, not 0 (DESIGN.md); tracking with it "
-             f"there (`scapecap convert-calibration --floor-from` puts it at 0 for every stage)")
+        where = "" if turn is None else " of the world turned to +Z up"
+        warn(f"{take.calibration_path}: the floor is at z = {shift:+.2f} m{where}, not 0 (DESIGN.md); tracking "
+             f"with it there (`scapecap convert-calibration --floor-from` puts it at 0 for every stage)")
     # the tracker's world: the calibration's moved down by the shift (floor at z = 0)
     cams = transform_cameras(take.cameras, np.eye(3), (0.0, 0.0, -shift)) if shift else take.cameras
     if init_state is not None and shift:
