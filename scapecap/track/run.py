@@ -42,8 +42,8 @@ from scapecap.track.tracker import FrameResult, Tracker, TrackSettings, track_fr
 CYLINDERS_JSON = "cylinders.json"
 #: A floor found further than this from z = 0 (meters) is tracked where it is (module docstring);
 #: a nearer one is taken as z = 0. :func:`~scapecap.track.visual_hull.floor_height` reads a
-#: floor at 0 from 0.7 to 1 cm low on 4-camera synthetic takes, 6.5 cm low on a 3-camera one
-#: (the hull reaches further below the soles with fewer views).
+#: floor at 0 from 0.4 to 1.1 cm low on five 4-camera synthetic takes, 6.5 cm low on a 3-camera
+#: one (the hull reaches further below the soles with fewer views).
 FLOOR_TOLERANCE_M = 0.2
 #: Frames, evenly spread over the take (whatever ``--frames`` selects), whose visual hulls find the floor.
 FLOOR_FRAMES = 5
