@@ -65,7 +65,8 @@ def make_take(root, cams, masks, calib_name):
 
 def test_a_y_up_calibration_is_tracked_turned_or_converted(tmp_path, scene):
     """A +Y-up calibration: track-cylinders and fit work in it turned to +Z up (one warning line
-    each), the track's positions are in that turned world; convert-calibration writes it."""
+    each); the track's translation is in that turned world, its joints in the calibration's;
+    convert-calibration writes the turned calibration."""
     import json
 
     from scapecap.geometry.world import rotation_between

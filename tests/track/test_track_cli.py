@@ -134,7 +134,7 @@ def test_quality_against_truth(tmp_path, rendered):
 def test_a_floor_away_from_zero_is_tracked_there(tmp_path, rendered):
     """A calibration whose floor is at z = -0.9 (its origin higher): the tracker finds the floor,
     says so, tracks as on a floor at 0, and writes positions in the calibration's world (before,
-    the joints were 22 cm off the truth's on average); a resumed run keeps the floor it found."""
+    the joints were 20-22 cm off the truth's on average); a resumed run keeps the floor it found."""
     from scapecap.geometry.world import transform_cameras
 
     cams, masks = rendered
