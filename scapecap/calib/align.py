@@ -16,8 +16,6 @@ import numpy as np
 from scapecap.errors import InputError
 from scapecap.geometry.world import AXES, angle_deg, rotation_between, transform_cameras, upright_up
 
-#: Frames of the take (spread evenly over it) whose hulls give the floor.
-FLOOR_FRAMES = 5
 
 
 def up_direction(cameras, up: str) -> np.ndarray:
@@ -34,11 +32,13 @@ def up_direction(cameras, up: str) -> np.ndarray:
     return np.asarray(AXES[up], dtype=np.float64)
 
 
-def take_masks(take_dir, calibration, n_frames: int = FLOOR_FRAMES):
-    """Masks of up to ``n_frames`` frames spread over a take: (camera names, a list of per-frame
+def take_masks(take_dir, calibration, n_frames: int | None = None):
+    """Masks of up to ``n_frames`` (default :data:`~scapecap.track.visual_hull.FLOOR_FRAMES`)
+    frames spread over a take: (camera names, a list of per-frame
     camera lists in the calibration's camera order, {name: (w, h)} the masks' image size, which
     is the frames' size). Raises InputError when the take has no masks."""
     from scapecap.io.take import Take
+    from scapecap.track.visual_hull import FLOOR_FRAMES, spread_frames  # scipy: only when a take is read
 
     take = Take.open(take_dir, calibration=calibration, require_frames=False)
     mroot = Path(take.root) / "masks"
@@ -47,11 +47,11 @@ def take_masks(take_dir, calibration, n_frames: int = FLOOR_FRAMES):
     names = take.frame_names
     if not names:
         raise InputError(f"{take.root}: no frames")
-    pick = sorted({names[int(round(i))] for i in np.linspace(0, len(names) - 1, min(n_frames, len(names)))})
-    return take.camera_names, [take.read_masks(f) for f in pick], {c.name: c.size_wh for c in take.cameras}
+    return (take.camera_names, [take.read_masks(f) for f in spread_frames(names, FLOOR_FRAMES if n_frames is None else n_frames)],
+            {c.name: c.size_wh for c in take.cameras})
 
 
-def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_frames: int = FLOOR_FRAMES):
+def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_frames: int | None = None):
     """The cameras in a +Z-up world with (given a take) the floor at z = 0.
 
     Parameters
@@ -61,6 +61,8 @@ def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_fr
     take_dir : a take filmed with this calibration, with masks: its subject's visual hull places
         the floor. None keeps the height origin.
     calibration : the calibration file (for opening the take); default: the take's own.
+    n_frames : frames of the take whose hulls place the floor (default
+        :data:`~scapecap.track.visual_hull.FLOOR_FRAMES`).
 
     Returns
     -------
@@ -76,7 +78,7 @@ def align_world(cameras, up: str = "auto", take_dir=None, calibration=None, n_fr
     if take_dir is not None:
         from scapecap.track.visual_hull import floor_height
 
-        names, frames_masks, sizes = take_masks(take_dir, calibration)
+        names, frames_masks, sizes = take_masks(take_dir, calibration, n_frames)
         by_name = {c.name: c for c in moved}
         missing = [n for n in names if n not in by_name]
         if missing:

@@ -38,6 +38,7 @@ from scapecap.track import output
 from scapecap.track.model import N_POSE
 from scapecap.track.parallel import InitPool
 from scapecap.track.tracker import FrameResult, Tracker, TrackSettings, track_frames
+from scapecap.track.visual_hull import FLOOR_FRAMES, floor_height, spread_frames
 
 CYLINDERS_JSON = "cylinders.json"
 #: A floor found further than this from z = 0 (meters) is tracked where it is (module docstring);
@@ -45,44 +46,25 @@ CYLINDERS_JSON = "cylinders.json"
 #: floor at 0 from 0.4 to 1.1 cm low on five 4-camera synthetic takes, 6.5 cm low on a 3-camera
 #: one (the hull reaches further below the soles with fewer views).
 FLOOR_TOLERANCE_M = 0.2
-#: Frames, evenly spread over the take (whatever ``--frames`` selects), whose visual hulls find the floor.
-FLOOR_FRAMES = 5
 
 
 def find_floor(cameras, masks_of, names, frames: int = FLOOR_FRAMES) -> float | None:
     """Height of the floor (meters, world z) under the subject: the median sole height of the
-    visual hulls (:func:`~scapecap.track.visual_hull.floor_height`) of up to ``frames`` of
-    ``names`` (evenly spread). ``masks_of(name)`` gives a frame's masks, one (H, W) bool array
-    (or None) per camera of ``cameras``. Only the views whose silhouette stays off the image
-    border carve (:func:`whole_in_view`): a view that cuts the feet off would put the floor at
-    its cut. A frame with fewer than two such views, or whose masks are unreadable, is left
-    out. None when no frame is left or none carves a person-sized hull."""
-    from scapecap.track.visual_hull import floor_height
-
-    if not names:
-        return None
-    picks = sorted({int(round(i)) for i in np.linspace(0, len(names) - 1, min(frames, len(names)))})
+    visual hulls (:func:`~scapecap.track.visual_hull.floor_height`, whole views only) of up to
+    ``frames`` of ``names`` (:func:`~scapecap.track.visual_hull.spread_frames`).
+    ``masks_of(name)`` gives a frame's masks, one (H, W) bool array (or None) per camera of
+    ``cameras``; a frame whose masks are unreadable is left out. None when no frame carves a
+    person-sized hull."""
     frames_masks = []
-    for i in picks:
+    for name in spread_frames(names, frames):
         try:
-            masks = masks_of(names[i])
+            frames_masks.append(masks_of(name))
         except InputError:  # named by the stage that reads that frame, if it is selected
             continue
-        whole = [m if whole_in_view(m) else None for m in masks]
-        if sum(m is not None for m in whole) >= 2:
-            frames_masks.append(whole)
     try:
         return floor_height(cameras, frames_masks)[0]
     except ValueError:
         return None
-
-
-def whole_in_view(mask) -> bool:
-    """Whether a (H, W) bool mask (or None) holds a silhouette that touches no image border."""
-    if mask is None or not np.any(mask):
-        return False
-    m = np.asarray(mask, dtype=bool)
-    return not (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
 
 
 def floor_shift(floor_z: float | None, tolerance: float = FLOOR_TOLERANCE_M) -> float:

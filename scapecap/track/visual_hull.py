@@ -34,6 +34,8 @@ COARSE_VOXEL_M = 0.08
 FINE_VOXEL_M = 0.025
 #: Voxel side of the slab carved under the hull to find the floor (:func:`floor_height`), meters.
 FLOOR_VOXEL_M = 0.01
+#: Frames of a take (spread evenly over it, :func:`spread_frames`) whose hulls give the floor.
+FLOOR_FRAMES = 5
 
 
 @dataclass(frozen=True)
@@ -239,12 +241,29 @@ def heading_candidates(hull: VisualHull, n_angles: int = 72) -> np.ndarray:
     return np.array([best, best + np.pi])
 
 
+def spread_frames(names: list, n: int = FLOOR_FRAMES) -> list:
+    """Up to ``n`` of ``names``, spread evenly over them (the first and last among them), in order."""
+    if not names:
+        return []
+    return [names[i] for i in sorted({int(round(x)) for x in np.linspace(0, len(names) - 1, min(n, len(names)))})]
+
+
+def whole_in_view(mask) -> bool:
+    """Whether a (H, W) bool mask (or None) holds a silhouette that touches no image border."""
+    if mask is None or not np.any(mask):
+        return False
+    m = np.asarray(mask, dtype=bool)
+    return not (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
+
+
 def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, half_height: float = 2.5,
                  min_height: float = 0.8) -> tuple[float, list[float]]:
     """Height of the floor under a standing or walking subject, in a world whose +Z is up.
 
-    Each frame's visual hull is carved in a box around the rig's convergence point
-    (:func:`scapecap.geometry.world.convergence_point`, ``+-half_width`` across,
+    Only the views whose silhouette touches no image border carve (:func:`whole_in_view`): a
+    camera that cuts the feet off would put the floor at its cut. A frame with fewer than two
+    such views is skipped. Each frame's visual hull is carved in a box around the rig's
+    convergence point (:func:`scapecap.geometry.world.convergence_point`, ``+-half_width`` across,
     ``+-half_height`` up and down; the floor need not be at z = 0). The hull's lowest layer is
     carved again in a slab of 1 cm voxels (:data:`FLOOR_VOXEL_M`); a kept centre lies within half
     a voxel outside the silhouettes' cone, so the soles are the lowest kept centre plus half a
@@ -270,6 +289,9 @@ def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, h
     volume = (centre - span, centre + span)
     soles = []
     for masks in frames_masks:
+        masks = [m if whole_in_view(m) else None for m in masks]
+        if sum(m is not None for m in masks) < 2:
+            continue
         dmaps = mask_distance_maps(masks)
         hull = carve(cameras, masks, volume, distance_maps=dmaps)
         if hull.empty or hull.height - hull.bottom < min_height:
@@ -285,5 +307,6 @@ def floor_height(cameras: list[Camera], frames_masks, half_width: float = 1.5, h
         # a kept centre lies within the slack (half a slab voxel) of the silhouettes' cone
         soles.append(float(pts[keep, 2].min()) + 0.5 * FLOOR_VOXEL_M)
     if not soles:
-        raise ValueError("no frame's silhouettes carve a person-sized visual hull")
+        raise ValueError("no frame's silhouettes carve a person-sized visual hull (from two or more views that "
+                         "see the whole silhouette)")
     return float(np.median(soles)), soles

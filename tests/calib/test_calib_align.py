@@ -166,7 +166,8 @@ def test_the_tracker_finds_the_floor_from_whole_views_only(scene):
     """:func:`find_floor` on the scene's frames; a view whose silhouette is cut at the image
     border (the feet out of frame) would put the floor at its cut, so it does not carve, and a
     frame with fewer than two whole views is left out."""
-    from scapecap.track.run import find_floor, floor_shift, whole_in_view
+    from scapecap.track.run import find_floor, floor_shift
+    from scapecap.track.visual_hull import whole_in_view
 
     cams, masks, bottom = scene
     names = [str(k) for k in range(len(masks))]
